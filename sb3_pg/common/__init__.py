@@ -1,0 +1,1 @@
+"""Pieces shared by the sb3-pg algorithms: parameter groups, schedules, buffers and maths."""

@@ -1,0 +1,249 @@
+"""
+Natural-gradient maths shared by NPG and TRPO (thesis chapters 3 and 4): flat gradients,
+Fisher-vector products, conjugate gradient and the backtracking line search of Algorithm 4.
+"""
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import torch as th
+from stable_baselines3.common.policies import ActorCriticPolicy
+from stable_baselines3.common.type_aliases import PyTorchObs
+from torch import nn
+from torch.func import functional_call, jvp, vjp
+
+from sb3_pg.common.policy_parts import distribution_inputs, kl_per_state, torch_distribution
+
+
+def flat_grad(output: th.Tensor, params: Sequence[nn.Parameter], retain_graph: bool = False) -> th.Tensor:
+    """
+    Gradient of a scalar with respect to ``params``, flattened into one vector.
+
+    One ``autograd.grad`` call over all parameters (a loop per parameter is slower and gives
+    the same result). Parameters the output does not depend on get zeros.
+
+    :param output: Scalar tensor
+    :param params: Parameters to differentiate with respect to
+    :param retain_graph: Keep the graph for another backward pass
+    :return: Flat gradient
+    """
+    grads = th.autograd.grad(output, list(params), retain_graph=retain_graph, allow_unused=True)
+    return th.cat([(th.zeros_like(p) if g is None else g).reshape(-1) for p, g in zip(params, grads, strict=True)])
+
+
+def flat_parameters(params: Sequence[nn.Parameter]) -> th.Tensor:
+    """
+    :param params: Parameters
+    :return: A detached copy of the parameters, flattened into one vector
+    """
+    return th.cat([p.detach().reshape(-1) for p in params]).clone()
+
+
+@th.no_grad()
+def assign_flat_parameters(params: Sequence[nn.Parameter], flat: th.Tensor) -> None:
+    """
+    Write a flat vector into ``params`` in place (``copy_``, so optimizers and views stay valid).
+
+    :param params: Parameters to overwrite
+    :param flat: Flat vector with as many elements as ``params`` together
+    """
+    offset = 0
+    for param in params:
+        n = param.numel()
+        param.copy_(flat[offset : offset + n].view_as(param))
+        offset += n
+    if offset != flat.numel():
+        raise ValueError(f"flat vector has {flat.numel()} elements, the parameters {offset}")
+
+
+@dataclass
+class ConjugateGradientResult:
+    """Solution of a conjugate-gradient solve, with what it cost."""
+
+    solution: th.Tensor
+    residual_norm: float
+    iterations: int
+
+
+def conjugate_gradient(
+    matrix_vector_product: Callable[[th.Tensor], th.Tensor],
+    b: th.Tensor,
+    max_iter: int = 15,
+    residual_tol: float = 1e-10,
+) -> ConjugateGradientResult:
+    """
+    Solve ``A x = b`` for a symmetric positive-definite ``A`` given only ``v -> A v``.
+
+    Starts from ``x = 0`` (deterministic: no random start that would consume the global RNG).
+
+    :param matrix_vector_product: Function computing ``A v``
+    :param b: Right-hand side
+    :param max_iter: Maximum number of iterations (products with ``A``)
+    :param residual_tol: Stop once the squared residual norm falls below this
+    :return: Solution, final residual norm ``||b - A x||`` and iterations used
+    """
+    if max_iter < 1:
+        raise ValueError(f"max_iter must be >= 1, got {max_iter}")
+    x = th.zeros_like(b)
+    residual = b.clone()
+    direction = b.clone()
+    residual_sq = residual.dot(residual)
+    iterations = 0
+    while iterations < max_iter and residual_sq > residual_tol:
+        a_direction = matrix_vector_product(direction)
+        curvature = direction.dot(a_direction)
+        if not th.isfinite(curvature) or curvature <= 0:
+            # A is not positive definite along this direction: keep what was solved so far
+            break
+        alpha = residual_sq / curvature
+        x += alpha * direction
+        residual -= alpha * a_direction
+        new_residual_sq = residual.dot(residual)
+        direction = residual + (new_residual_sq / residual_sq) * direction
+        residual_sq = new_residual_sq
+        iterations += 1
+    return ConjugateGradientResult(x, float(residual_sq.sqrt()), iterations)
+
+
+class _DistributionInputs(nn.Module):
+    """Exposes :func:`distribution_inputs` as ``forward`` so that ``torch.func`` can call it."""
+
+    def __init__(self, policy: ActorCriticPolicy):
+        super().__init__()
+        self.policy = policy
+
+    def forward(self, obs: PyTorchObs) -> tuple[th.Tensor, ...]:
+        return distribution_inputs(self.policy, obs)
+
+
+class FisherVectorProduct:
+    """
+    ``v -> (F + damping I) v``, with ``F`` the Hessian of the mean KL divergence
+    ``mean_s KL(pi_old(.|s) || pi_theta(.|s))`` at ``theta = theta_old`` (thesis eq. 3.12),
+    over the actor's parameters.
+
+    Computed in Gauss-Newton form, ``F = J^T H J``: ``J`` is the Jacobian of the distribution's
+    inputs (logits, mean, log std) with respect to the parameters and ``H`` the Hessian of the
+    KL with respect to those inputs. At ``theta_old`` the KL's gradient vanishes, so this is the
+    exact Hessian. ``J v`` is one forward-mode product (``torch.func.jvp``), ``J^T u`` reuses one
+    recorded backward (``torch.func.vjp``), and ``H`` only involves the small output tensors.
+
+    :param policy: The actor-critic policy, at ``theta_old``
+    :param params: The actor's parameters (see :func:`~sb3_pg.common.policy_parts.actor_parameters`)
+    :param obs: States over which the KL is averaged
+    :param damping: Added multiple of the identity (``cg_damping``)
+    """
+
+    def __init__(self, policy: ActorCriticPolicy, params: Sequence[nn.Parameter], obs: PyTorchObs, damping: float = 0.0):
+        self.damping = damping
+        self.n_calls = 0
+        module = _DistributionInputs(policy)
+        names = {id(p): name for name, p in module.named_parameters()}
+        self._names = [names[id(p)] for p in params]
+        self._shapes = [p.shape for p in params]
+        self._sizes = [p.numel() for p in params]
+        primals = {name: p.detach() for name, p in zip(self._names, params, strict=True)}
+
+        def inputs_of(theta: dict[str, th.Tensor]) -> tuple[th.Tensor, ...]:
+            return functional_call(module, theta, (obs,), strict=False)
+
+        self._inputs_of = inputs_of
+        self._primals = primals
+        outputs, self._vjp = vjp(inputs_of, primals)
+        # Output-level KL, differentiable twice with respect to the distribution's inputs
+        self._outputs = tuple(o.detach().requires_grad_(True) for o in outputs)
+        old = torch_distribution(policy, tuple(o.detach() for o in outputs))
+        mean_kl = kl_per_state(old, torch_distribution(policy, self._outputs)).mean()
+        self._kl_grads = th.autograd.grad(mean_kl, self._outputs, create_graph=True, allow_unused=True)
+
+    def _unflatten(self, flat: th.Tensor) -> dict[str, th.Tensor]:
+        pieces = th.split(flat, self._sizes)
+        return {name: piece.view(shape) for name, piece, shape in zip(self._names, pieces, self._shapes, strict=True)}
+
+    def _output_hessian_product(self, tangents: Sequence[th.Tensor]) -> tuple[th.Tensor, ...]:
+        used = [(o, g, t) for o, g, t in zip(self._outputs, self._kl_grads, tangents, strict=True) if g is not None]
+        products = th.autograd.grad(
+            [g for _, g, _ in used], [o for o, _, _ in used], grad_outputs=[t for _, _, t in used], retain_graph=True, allow_unused=True
+        )
+        by_output = {id(o): p for (o, _, _), p in zip(used, products, strict=True)}
+        return tuple(
+            th.zeros_like(o) if by_output.get(id(o)) is None else by_output[id(o)] for o in self._outputs  # type: ignore[misc]
+        )
+
+    def __call__(self, vector: th.Tensor) -> th.Tensor:
+        """
+        :param vector: Flat vector over the actor's parameters
+        :return: ``(F + damping I) vector``
+        """
+        self.n_calls += 1
+        _, jacobian_vector = jvp(self._inputs_of, (self._primals,), (self._unflatten(vector),))
+        (product,) = self._vjp(self._output_hessian_product(jacobian_vector))
+        flat = th.cat([product[name].reshape(-1) for name in self._names])
+        return flat + self.damping * vector
+
+
+@dataclass
+class LineSearchResult:
+    """Outcome of :func:`backtracking_line_search`."""
+
+    step: th.Tensor
+    accepted: bool
+    backtracks: int
+    improvement: float
+    expected_improvement: float
+    kl: float
+
+    @property
+    def improvement_ratio(self) -> float:
+        """Actual over expected (linear) surrogate improvement; 0 when the search failed (thesis Fig. 4.6)."""
+        if not self.accepted or self.expected_improvement == 0.0:
+            return 0.0
+        return self.improvement / self.expected_improvement
+
+
+def backtracking_line_search(
+    params: Sequence[nn.Parameter],
+    full_step: th.Tensor,
+    gradient: th.Tensor,
+    evaluate: Callable[[], tuple[float, float]],
+    max_kl: float,
+    accept_ratio: float = 0.1,
+    shrinking_factor: float = 0.8,
+    max_iter: int = 16,
+) -> LineSearchResult:
+    """
+    Backtracking line search of the thesis's Algorithm 4.
+
+    Tries ``theta_k + shrinking_factor^i * full_step`` for ``i = 0 .. max_iter - 1`` and keeps
+    the first step whose surrogate improvement is at least ``accept_ratio`` times the
+    improvement the linear model predicts, ``g^T (theta - theta_k)``, and whose mean KL is at
+    most ``max_kl`` (Algorithm 4's penalty ``M * max(KL - delta, 0)`` with ``M`` large enough).
+    If none qualifies the parameters are restored bit for bit and the step is zero.
+
+    :param params: Parameters to move (in place)
+    :param full_step: Step tried first
+    :param gradient: Gradient of the surrogate objective at ``theta_k``
+    :param evaluate: Called with the parameters moved; returns ``(improvement, mean_kl)``,
+        the surrogate's gain over ``theta_k`` and the mean KL from ``theta_k``
+    :param max_kl: Trust-region size ``delta``
+    :param accept_ratio: ``epsilon`` of Algorithm 4
+    :param shrinking_factor: Backtrack ratio ``alpha`` of Algorithm 4
+    :param max_iter: Number of step sizes tried (Algorithm 4's ``U`` backtracks plus the full step)
+    :return: The step taken, with diagnostics
+    """
+    original = flat_parameters(params)
+    fraction = 1.0
+    last_improvement, last_expected, last_kl = 0.0, 0.0, 0.0
+    for i in range(max_iter):
+        step = fraction * full_step
+        assign_flat_parameters(params, original + step)
+        improvement, kl = evaluate()
+        expected = float(gradient.dot(step))
+        last_improvement, last_expected, last_kl = improvement, expected, kl
+        finite = math.isfinite(improvement) and math.isfinite(kl)
+        if finite and kl <= max_kl and improvement >= accept_ratio * expected:
+            return LineSearchResult(step, True, i, improvement, expected, kl)
+        fraction *= shrinking_factor
+    assign_flat_parameters(params, original)
+    return LineSearchResult(th.zeros_like(full_step), False, max_iter, last_improvement, last_expected, last_kl)

@@ -1,0 +1,461 @@
+"""
+Base class of sb3-pg's algorithms (thesis chapters 2 to 4).
+
+Everything the thesis's Algorithms 1, 2, 3 and 5 share lives here: rollouts (SB3's, or whole
+episodes), advantages (SB3's GAE), the baseline fit, step-size schedules, guards against
+non-finite steps, and logging. ``train()`` is: batch -> policy step -> value fit -> record;
+a subclass supplies only :meth:`PolicyGradientBase._policy_step`.
+"""
+
+import math
+from abc import abstractmethod
+from dataclasses import dataclass
+from typing import Any, ClassVar, TypeVar
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.buffers import DictRolloutBuffer, RolloutBuffer
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
+from stable_baselines3.common.policies import ActorCriticCnnPolicy, ActorCriticPolicy, BasePolicy, MultiInputActorCriticPolicy
+from stable_baselines3.common.type_aliases import GymEnv, PyTorchObs, RolloutBufferSamples, Schedule
+from stable_baselines3.common.utils import FloatSchedule, explained_variance, obs_as_tensor, update_learning_rate
+from stable_baselines3.common.vec_env import VecEnv
+from torch import nn
+
+from sb3_pg.common.buffers import VALUE_TARGETS, PGDictRolloutBuffer, PGRolloutBuffer
+from sb3_pg.common.natural_gradient import assign_flat_parameters, flat_grad, flat_parameters
+from sb3_pg.common.policy_parts import actor_parameters, critic_parameters, distribution_inputs, kl_per_state, torch_distribution
+from sb3_pg.common.validation import check_positive_int, check_unit_interval
+from sb3_pg.common.schedules import StepSizeSchedule, validate_step_size
+from sb3_pg.common.value_fitting import VALUE_FITTERS, fit_full_batch_lbfgs, fit_minibatch_adam, value_loss
+
+SelfPolicyGradientBase = TypeVar("SelfPolicyGradientBase", bound="PolicyGradientBase")
+
+SUPPORTED_ACTION_SPACES = (spaces.Box, spaces.Discrete, spaces.MultiDiscrete, spaces.MultiBinary)
+
+# Defaults of the critic's learning rate when ``critic_learning_rate=None``
+_CRITIC_LEARNING_RATE = {"lbfgs": 1.0, "adam": 1e-3}
+
+
+@dataclass
+class PolicyBatch:
+    """One iteration's data for the policy step, with the policy's state at ``theta_k``."""
+
+    observations: PyTorchObs
+    actions: th.Tensor
+    advantages: th.Tensor
+    #: Log-probabilities of the actions under ``theta_k`` (no graph)
+    old_log_prob: th.Tensor
+    #: Action distribution(s) under ``theta_k`` (no graph)
+    old_distribution: Any
+    #: Actor's parameters, the ones the step moves
+    params: list[nn.Parameter]
+    #: Gradient of ``mean(A * log pi)`` over ``params`` at ``theta_k`` (an ascent direction)
+    gradient: th.Tensor
+
+
+class PolicyGradientBase(OnPolicyAlgorithm):
+    """
+    Common base of VanillaPG, NPG and TRPO (not to be used directly).
+
+    :param policy: The policy model to use (MlpPolicy, CnnPolicy, MultiInputPolicy, ...)
+    :param env: The environment to learn from (if registered in Gym, can be str)
+    :param learning_rate: Base step size of the policy update, ``alpha_0``: a float or an SB3
+        schedule of the remaining progress (see each algorithm for what the step means)
+    :param n_steps: Number of steps to run for each environment per update; the batch is
+        ``n_steps * n_envs`` transitions (Algorithm 2). Ignored when ``batch_episodes`` is set
+    :param batch_episodes: If set, each batch is exactly this many complete episodes, each
+        collected from its start under the current policy (Algorithm 1's batches)
+    :param gamma: Discount factor
+    :param gae_lambda: Factor for trade-off of bias vs variance for Generalized Advantage
+        Estimator; 1.0 gives ``R^gamma - V`` (Algorithm 1's advantage)
+    :param normalize_advantage: Whether to normalize the advantages (not in the thesis)
+    :param value_target: The critic's regression target: ``"discounted_return"`` (the thesis's
+        ``R^gamma``, bootstrapped at cut trajectories) or ``"lambda_return"`` (SB3's TD(lambda))
+    :param value_fitter: ``"lbfgs"``: L-BFGS on the full batch (the thesis), or ``"adam"``:
+        Adam over minibatches (as sb3-contrib's TRPO)
+    :param critic_learning_rate: Learning rate of the value fitter, float or schedule;
+        ``None`` means 1.0 for L-BFGS and 1e-3 for Adam
+    :param n_critic_updates: L-BFGS iterations (thesis: at most 10), or Adam epochs
+    :param batch_size: Minibatch size of the Adam value fit
+    :param step_schedule: ``"constant"`` or ``"harmonic"``: ``alpha_k = alpha_0 / (floor(k / delta) + 1)``
+    :param schedule_delta: ``delta`` of the harmonic schedule
+    :param use_sde: Whether to use generalized State Dependent Exploration (gSDE)
+    :param sde_sample_freq: Sample a new noise matrix every n steps when using gSDE
+    :param rollout_buffer_class: Rollout buffer class to use. If ``None``, it will be automatically selected.
+    :param rollout_buffer_kwargs: Keyword arguments to pass to the rollout buffer on creation.
+    :param stats_window_size: Window size for the rollout logging, specifying the number of episodes to average
+        the reported success rate, mean episode length, and mean reward over
+    :param tensorboard_log: the log location for tensorboard (if None, no logging)
+    :param policy_kwargs: additional arguments to be passed to the policy on creation
+    :param verbose: Verbosity level: 0 for no output, 1 for info messages, 2 for debug messages
+    :param seed: Seed for the pseudo random generators
+    :param device: Device (cpu, cuda, ...) on which the code should be run.
+    :param _init_setup_model: Whether or not to build the network at the creation of the instance
+    """
+
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {
+        "MlpPolicy": ActorCriticPolicy,
+        "CnnPolicy": ActorCriticCnnPolicy,
+        "MultiInputPolicy": MultiInputActorCriticPolicy,
+    }
+
+    def __init__(
+        self,
+        policy: str | type[ActorCriticPolicy],
+        env: GymEnv | str,
+        learning_rate: float | Schedule,
+        n_steps: int = 2048,
+        batch_episodes: int | None = None,
+        gamma: float = 0.99,
+        gae_lambda: float = 0.98,
+        normalize_advantage: bool = False,
+        value_target: str = "discounted_return",
+        value_fitter: str = "lbfgs",
+        critic_learning_rate: float | Schedule | None = None,
+        n_critic_updates: int = 10,
+        batch_size: int = 128,
+        step_schedule: str = "constant",
+        schedule_delta: int = 1,
+        use_sde: bool = False,
+        sde_sample_freq: int = -1,
+        rollout_buffer_class: type[RolloutBuffer] | None = None,
+        rollout_buffer_kwargs: dict[str, Any] | None = None,
+        stats_window_size: int = 100,
+        tensorboard_log: str | None = None,
+        policy_kwargs: dict[str, Any] | None = None,
+        verbose: int = 0,
+        seed: int | None = None,
+        device: th.device | str = "auto",
+        _init_setup_model: bool = True,
+    ):
+        # Everything is checked before an environment or a network is built
+        self.step_size_schedule = StepSizeSchedule(learning_rate, step_schedule, schedule_delta)
+        check_positive_int("n_steps", n_steps)
+        if batch_episodes is not None:
+            check_positive_int("batch_episodes", batch_episodes)
+        check_unit_interval("gamma", gamma)
+        check_unit_interval("gae_lambda", gae_lambda)
+        if value_target not in VALUE_TARGETS:
+            raise ValueError(f"value_target must be one of {VALUE_TARGETS}, got {value_target!r}")
+        if value_fitter not in VALUE_FITTERS:
+            raise ValueError(f"value_fitter must be one of {VALUE_FITTERS}, got {value_fitter!r}")
+        if critic_learning_rate is not None:
+            validate_step_size("critic_learning_rate", critic_learning_rate)
+        check_positive_int("n_critic_updates", n_critic_updates)
+        check_positive_int("batch_size", batch_size)
+        if rollout_buffer_class is not None and value_target == "discounted_return":
+            if not issubclass(rollout_buffer_class, (PGRolloutBuffer, PGDictRolloutBuffer)):
+                raise ValueError(
+                    "value_target='discounted_return' needs a rollout buffer derived from "
+                    f"sb3_pg.common.buffers.PGRolloutBuffer or PGDictRolloutBuffer, got {rollout_buffer_class.__name__}"
+                )
+
+        super().__init__(
+            policy,
+            env,
+            learning_rate=learning_rate,
+            n_steps=n_steps,
+            gamma=gamma,
+            gae_lambda=gae_lambda,
+            # Neither an entropy bonus nor a joint actor-critic loss: the critic has its own fit
+            ent_coef=0.0,
+            vf_coef=0.0,
+            max_grad_norm=float("inf"),
+            use_sde=use_sde,
+            sde_sample_freq=sde_sample_freq,
+            rollout_buffer_class=rollout_buffer_class,
+            rollout_buffer_kwargs=rollout_buffer_kwargs,
+            stats_window_size=stats_window_size,
+            tensorboard_log=tensorboard_log,
+            policy_kwargs=policy_kwargs,
+            verbose=verbose,
+            device=device,
+            seed=seed,
+            _init_setup_model=False,
+            supported_action_spaces=None,
+        )
+        if not isinstance(self.action_space, SUPPORTED_ACTION_SPACES):
+            names = ", ".join(s.__name__ for s in SUPPORTED_ACTION_SPACES)
+            raise TypeError(f"{type(self).__name__} supports action spaces {names}; got {self.action_space}")
+
+        self.batch_episodes = batch_episodes
+        self.normalize_advantage = normalize_advantage
+        self.value_target = value_target
+        self.value_fitter = value_fitter
+        self.critic_learning_rate = _CRITIC_LEARNING_RATE[value_fitter] if critic_learning_rate is None else critic_learning_rate
+        self.n_critic_updates = n_critic_updates
+        self.batch_size = batch_size
+        self.n_skipped_policy_steps = 0
+        self.n_skipped_value_fits = 0
+
+        if _init_setup_model:
+            self._setup_model()
+
+    # ------------------------------------------------------------------ setup
+
+    def _setup_model(self) -> None:
+        if self.rollout_buffer_class is None:
+            self.rollout_buffer_class = PGDictRolloutBuffer if isinstance(self.observation_space, spaces.Dict) else PGRolloutBuffer
+        if issubclass(self.rollout_buffer_class, (PGRolloutBuffer, PGDictRolloutBuffer)):
+            self.rollout_buffer_kwargs = {**self.rollout_buffer_kwargs, "value_target": self.value_target}
+        super()._setup_model()
+        if not isinstance(self.policy, ActorCriticPolicy):
+            raise TypeError(f"{type(self).__name__} needs an ActorCriticPolicy, got {type(self.policy).__name__}")
+        self.critic_lr_schedule = FloatSchedule(self.critic_learning_rate)
+        critic = critic_parameters(self.policy)
+        if self.value_fitter == "lbfgs":
+            self.critic_optimizer: th.optim.Optimizer = th.optim.LBFGS(
+                critic, lr=self.critic_lr_schedule(1.0), max_iter=self.n_critic_updates, line_search_fn="strong_wolfe"
+            )
+        else:
+            self.critic_optimizer = th.optim.Adam(critic, lr=self.critic_lr_schedule(1.0))
+
+    def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
+        return ["policy", "policy.optimizer", "critic_optimizer"], []
+
+    # --------------------------------------------------------------- rollouts
+
+    def collect_rollouts(self, env: VecEnv, callback: BaseCallback, rollout_buffer: RolloutBuffer, n_rollout_steps: int) -> bool:
+        """
+        SB3's rollout of ``n_steps`` per environment, or, with ``batch_episodes``, a batch of
+        whole episodes (see :meth:`_collect_episodes`).
+        """
+        if self.batch_episodes is None:
+            return super().collect_rollouts(env, callback, rollout_buffer, n_rollout_steps)
+        return self._collect_episodes(env, callback)
+
+    def _collect_episodes(self, env: VecEnv, callback: BaseCallback) -> bool:
+        """
+        Collect exactly ``batch_episodes`` complete episodes, each from its first step under the
+        current policy, into a new buffer of that many transitions.
+
+        All environments start a fresh episode; each starts another while fewer than
+        ``batch_episodes`` have been started. An environment whose episode was not started
+        within the count keeps stepping (a ``VecEnv`` steps all environments) until the others
+        finish, and those steps are discarded; ``num_timesteps`` counts them all.
+        """
+        assert self.batch_episodes is not None
+        n_envs = env.num_envs
+        self.policy.set_training_mode(False)
+        if not np.all(self._last_episode_starts):
+            self._last_obs = env.reset()  # type: ignore[assignment]
+            self._last_episode_starts = np.ones((n_envs,), dtype=bool)
+        if self.use_sde:
+            self.policy.reset_noise(n_envs)
+        callback.on_rollout_start()
+
+        active = np.arange(n_envs) < self.batch_episodes
+        n_started = int(active.sum())
+        current: list[list[tuple]] = [[] for _ in range(n_envs)]
+        episodes: list[list[tuple]] = []
+        n_steps = 0
+        while active.any():
+            if self.use_sde and self.sde_sample_freq > 0 and n_steps % self.sde_sample_freq == 0:
+                self.policy.reset_noise(n_envs)
+            with th.no_grad():
+                actions, values, log_probs = self.policy(obs_as_tensor(self._last_obs, self.device))  # type: ignore[arg-type]
+            actions = actions.cpu().numpy()
+            clipped_actions = actions
+            if isinstance(self.action_space, spaces.Box):
+                if self.policy.squash_output:
+                    clipped_actions = self.policy.unscale_action(clipped_actions)
+                else:
+                    clipped_actions = np.clip(actions, self.action_space.low, self.action_space.high)
+            new_obs, rewards, dones, infos = env.step(clipped_actions)
+            self.num_timesteps += n_envs
+            callback.update_locals(locals())
+            if not callback.on_step():
+                return False
+            n_steps += 1
+            stepped = np.flatnonzero(active)
+            self._update_info_buffer([infos[i] for i in stepped], dones[stepped])
+            if isinstance(self.action_space, spaces.Discrete):
+                actions = actions.reshape(-1, 1)
+            for idx in stepped:
+                reward = float(rewards[idx])
+                # Time-limit truncation: bootstrap with the value of the final state (as SB3)
+                if dones[idx] and infos[idx].get("terminal_observation") is not None and infos[idx].get("TimeLimit.truncated", False):
+                    terminal_obs = self.policy.obs_to_tensor(infos[idx]["terminal_observation"])[0]
+                    with th.no_grad():
+                        reward += self.gamma * float(self.policy.predict_values(terminal_obs)[0])  # type: ignore[arg-type]
+                current[idx].append(
+                    (_index_obs(self._last_obs, idx), actions[idx], reward, bool(self._last_episode_starts[idx]), values[idx], log_probs[idx])
+                )
+                if dones[idx]:
+                    episodes.append(current[idx])
+                    current[idx] = []
+                    if n_started < self.batch_episodes:
+                        n_started += 1
+                    else:
+                        active[idx] = False
+            self._last_obs = new_obs  # type: ignore[assignment]
+            self._last_episode_starts = dones
+
+        self.rollout_buffer = self._buffer_from_episodes(episodes)
+        callback.update_locals(locals())
+        callback.on_rollout_end()
+        return True
+
+    def _buffer_from_episodes(self, episodes: list[list[tuple]]) -> RolloutBuffer:
+        """A one-env buffer holding ``episodes`` back to back, with returns and advantages computed."""
+        assert self.rollout_buffer_class is not None
+        n_transitions = sum(len(episode) for episode in episodes)
+        buffer = self.rollout_buffer_class(
+            n_transitions,
+            self.observation_space,  # type: ignore[arg-type]
+            self.action_space,
+            device=self.device,
+            gamma=self.gamma,
+            gae_lambda=self.gae_lambda,
+            n_envs=1,
+            **self.rollout_buffer_kwargs,
+        )
+        for episode in episodes:
+            for t, (obs, action, reward, _, value, log_prob) in enumerate(episode):
+                buffer.add(obs, action[None], np.array([reward]), np.array([t == 0]), value[None], log_prob[None])
+        # Every episode is complete: the step after the last one is an episode start
+        buffer.compute_returns_and_advantage(last_values=th.zeros(1), dones=np.ones(1, dtype=bool))
+        return buffer
+
+    # ------------------------------------------------------------------ train
+
+    def train(self) -> None:
+        """
+        One iteration of the thesis's algorithms: policy step on the whole batch, then the
+        baseline fit (which the advantages were computed with before it), then the logs.
+        """
+        self.policy.set_training_mode(True)
+        data = next(self.rollout_buffer.get(batch_size=None))
+        step_size = self.step_size_schedule(self._n_updates, self._current_progress_remaining)
+        batch, logs = self._policy_batch(data)
+
+        theta_k = flat_parameters(batch.params)
+        if math.isfinite(logs["policy_loss"]) and bool(th.isfinite(batch.gradient).all()):
+            logs.update(self._policy_step(batch, step_size))
+        else:
+            logs["skipped"] = True
+        theta = flat_parameters(batch.params)
+        if logs.get("skipped") or not bool(th.isfinite(theta).all()):
+            # A non-finite step never reaches the policy
+            assign_flat_parameters(batch.params, theta_k)
+            self.n_skipped_policy_steps += 1
+        with th.no_grad():
+            logs["kl_divergence"] = self._surrogate_and_kl(batch)[1]
+        logs.update(self._fit_value_function())
+        self._n_updates += 1
+        self._record(logs)
+
+    def _policy_batch(self, data: RolloutBufferSamples) -> tuple[PolicyBatch, dict[str, Any]]:
+        """Advantages, the distribution at ``theta_k`` and the policy gradient (thesis eq. 2.2 / line 12)."""
+        actions = data.actions
+        if isinstance(self.action_space, spaces.Discrete):
+            actions = actions.long().flatten()
+        advantages = data.advantages
+        if self.normalize_advantage and len(advantages) > 1:
+            advantages = (advantages - advantages.mean()) / (advantages.std() + 1e-8)
+
+        params = actor_parameters(self.policy)
+        inputs = distribution_inputs(self.policy, data.observations)
+        old_distribution = torch_distribution(self.policy, tuple(i.detach() for i in inputs))
+        distribution = self.policy.action_dist.proba_distribution(*inputs)
+        log_prob = distribution.log_prob(actions)
+        entropy = distribution.entropy()
+        # Mean over all N transitions, as the thesis (sec. 2.3.2)
+        objective = (advantages * log_prob).mean()
+        gradient = flat_grad(objective, params)
+        batch = PolicyBatch(data.observations, actions, advantages, log_prob.detach(), old_distribution, params, gradient)
+        logs: dict[str, Any] = {
+            "policy_loss": -objective.item(),
+            "grad_norm": gradient.norm().item(),
+            "entropy": float("nan") if entropy is None else entropy.mean().item(),
+        }
+        return batch, logs
+
+    @abstractmethod
+    def _policy_step(self, batch: PolicyBatch, step_size: float) -> dict[str, Any]:
+        """
+        Move the actor's parameters from ``theta_k``.
+
+        :param batch: The iteration's data and gradient
+        :param step_size: ``alpha_k`` from the step-size schedule
+        :return: Values to log under ``train/``; ``"skipped": True`` restores ``theta_k``
+        """
+
+    def _surrogate_and_kl(self, batch: PolicyBatch) -> tuple[float, float]:
+        """
+        :return: Surrogate gain ``L(theta) - L(theta_k)`` with ``L = mean(ratio * A)`` (thesis
+            sec. 4.3), and the mean ``KL(pi_k || pi_theta)`` summed over action dimensions,
+            at the current parameters
+        """
+        inputs = distribution_inputs(self.policy, batch.observations)
+        distribution = self.policy.action_dist.proba_distribution(*inputs)
+        ratio = th.exp(distribution.log_prob(batch.actions) - batch.old_log_prob)
+        gain = ((ratio - 1.0) * batch.advantages).mean()
+        kl = kl_per_state(batch.old_distribution, distribution.distribution).mean()
+        return gain.item(), kl.item()
+
+    def _fit_value_function(self) -> dict[str, float]:
+        """Fit the critic to the batch's targets; a non-finite result restores the critic."""
+        buffer = self.rollout_buffer
+        data = next(buffer.get(batch_size=None))
+        params = critic_parameters(self.policy)
+        update_learning_rate(self.critic_optimizer, self.critic_lr_schedule(self._current_progress_remaining))
+        phi_k = flat_parameters(params)
+        with th.no_grad():
+            loss_before = value_loss(self.policy, data.observations, data.returns).item()
+        if self.value_fitter == "lbfgs":
+            fit_full_batch_lbfgs(self.policy, self.critic_optimizer, data.observations, data.returns)  # type: ignore[arg-type]
+        else:
+            fit_minibatch_adam(self.policy, self.critic_optimizer, buffer, self.n_critic_updates, self.batch_size)
+        with th.no_grad():
+            loss_after = value_loss(self.policy, data.observations, data.returns).item()
+        if not math.isfinite(loss_after) or not bool(th.isfinite(flat_parameters(params)).all()):
+            assign_flat_parameters(params, phi_k)
+            self.critic_optimizer.state.clear()
+            self.n_skipped_value_fits += 1
+            loss_after = loss_before
+        return {
+            "value_loss_before": loss_before,
+            "value_loss": loss_after,
+            # Of the baseline the advantages were computed with (thesis eq. 2.14)
+            "explained_variance": float(explained_variance(buffer.values.flatten(), buffer.returns.flatten())),
+        }
+
+    def _record(self, logs: dict[str, Any]) -> None:
+        logs.pop("skipped", None)
+        for key, value in logs.items():
+            self.logger.record(f"train/{key}", value)
+        log_std = getattr(self.policy, "log_std", None)
+        if isinstance(log_std, nn.Parameter):
+            self.logger.record("train/std", th.exp(log_std).mean().item())
+        self.logger.record("train/skipped_policy_steps", self.n_skipped_policy_steps)
+        self.logger.record("train/skipped_value_fits", self.n_skipped_value_fits)
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+
+    def learn(
+        self: SelfPolicyGradientBase,
+        total_timesteps: int,
+        callback: Any = None,
+        log_interval: int = 1,
+        tb_log_name: str = "PolicyGradient",
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> SelfPolicyGradientBase:
+        return super().learn(
+            total_timesteps=total_timesteps,
+            callback=callback,
+            log_interval=log_interval,
+            tb_log_name=tb_log_name,
+            reset_num_timesteps=reset_num_timesteps,
+            progress_bar=progress_bar,
+        )
+
+
+def _index_obs(obs: np.ndarray | dict[str, np.ndarray], idx: int) -> np.ndarray | dict[str, np.ndarray]:
+    """Observation of environment ``idx``, keeping a leading axis of one (the buffer's ``n_envs``)."""
+    if isinstance(obs, dict):
+        return {key: value[idx : idx + 1].copy() for key, value in obs.items()}
+    return obs[idx : idx + 1].copy()

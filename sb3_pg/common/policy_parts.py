@@ -1,0 +1,124 @@
+"""
+Structure of an SB3 ``ActorCriticPolicy`` as the policy-gradient algorithms see it:
+the actor's and the critic's parameters (selected by module, never by name), the tensors
+that define the action distribution, and the mean KL divergence between two policies.
+"""
+
+from collections.abc import Sequence
+
+import torch as th
+from stable_baselines3.common.distributions import DiagGaussianDistribution, StateDependentNoiseDistribution
+from stable_baselines3.common.policies import ActorCriticPolicy
+from stable_baselines3.common.type_aliases import PyTorchObs
+from torch import nn
+
+
+def _unique_parameters(modules: Sequence[nn.Module | nn.Parameter], exclude: set[int] | None = None) -> list[nn.Parameter]:
+    seen = set() if exclude is None else set(exclude)
+    params = []
+    for item in modules:
+        candidates = [item] if isinstance(item, nn.Parameter) else list(item.parameters())
+        for param in candidates:
+            if id(param) not in seen:
+                seen.add(id(param))
+                params.append(param)
+    return params
+
+
+def actor_parameters(policy: ActorCriticPolicy) -> list[nn.Parameter]:
+    """
+    Parameters that define the action distribution.
+
+    A features extractor shared with the critic belongs to the actor: the critic fit must
+    not move what the policy outputs.
+
+    :param policy: The actor-critic policy
+    :return: The actor's parameters, each once, in a fixed order
+    """
+    modules: list[nn.Module | nn.Parameter] = [policy.pi_features_extractor, policy.mlp_extractor.policy_net, policy.action_net]
+    log_std = getattr(policy, "log_std", None)
+    if isinstance(log_std, nn.Parameter):
+        modules.append(log_std)
+    return _unique_parameters(modules)
+
+
+def critic_parameters(policy: ActorCriticPolicy) -> list[nn.Parameter]:
+    """
+    Parameters of the value function that no action distribution depends on.
+
+    :param policy: The actor-critic policy
+    :return: The critic's parameters, each once, in a fixed order
+    """
+    modules: list[nn.Module | nn.Parameter] = [policy.mlp_extractor.value_net, policy.value_net]
+    if not policy.share_features_extractor:
+        modules.insert(0, policy.vf_features_extractor)
+    return _unique_parameters(modules, exclude={id(p) for p in actor_parameters(policy)})
+
+
+def predict_values_for_fit(policy: ActorCriticPolicy, obs: PyTorchObs) -> th.Tensor:
+    """
+    Value predictions whose graph reaches the critic's parameters only.
+
+    With a shared features extractor the features are computed without a graph, so fitting
+    the critic neither moves nor even differentiates through the actor's trunk.
+
+    :param policy: The actor-critic policy
+    :param obs: Observations
+    :return: Flat tensor of values
+    """
+    if policy.share_features_extractor:
+        with th.no_grad():
+            features = policy.extract_features(obs, policy.features_extractor)
+    else:
+        features = policy.extract_features(obs, policy.vf_features_extractor)  # type: ignore[call-arg]
+    return policy.value_net(policy.mlp_extractor.forward_critic(features)).flatten()
+
+
+def distribution_inputs(policy: ActorCriticPolicy, obs: PyTorchObs) -> tuple[th.Tensor, ...]:
+    """
+    The tensors that ``policy.action_dist.proba_distribution`` takes, in its argument order:
+    logits for Categorical, MultiCategorical and Bernoulli; ``(mean, log_std)`` for a diagonal
+    Gaussian; ``(mean, log_std, latent_sde)`` for gSDE.
+
+    :param policy: The actor-critic policy
+    :param obs: Observations
+    :return: Tuple of tensors
+    """
+    features = policy.extract_features(obs, policy.pi_features_extractor)  # type: ignore[call-arg]
+    latent_pi = policy.mlp_extractor.forward_actor(features)
+    mean_actions = policy.action_net(latent_pi)
+    # Decided by the distribution's type: under torch.func, ``policy.log_std`` is a plain tensor
+    if isinstance(policy.action_dist, StateDependentNoiseDistribution):
+        return (mean_actions, policy.log_std, latent_pi)
+    if isinstance(policy.action_dist, DiagGaussianDistribution):
+        return (mean_actions, policy.log_std)
+    return (mean_actions,)
+
+
+def torch_distribution(policy: ActorCriticPolicy, inputs: Sequence[th.Tensor]) -> th.distributions.Distribution | list:
+    """
+    A fresh torch distribution (a list of them for MultiCategorical) from ``inputs``.
+
+    SB3 reuses one ``Distribution`` object per policy and overwrites it at every call, so the
+    object it holds is taken out at once: a later call cannot change it.
+
+    :param policy: The actor-critic policy
+    :param inputs: As returned by :func:`distribution_inputs`
+    :return: The torch distribution(s)
+    """
+    return policy.action_dist.proba_distribution(*inputs).distribution
+
+
+def kl_per_state(old: th.distributions.Distribution | list, new: th.distributions.Distribution | list) -> th.Tensor:
+    """
+    KL(old || new) for each state, summed over independent action dimensions.
+
+    :param old: Distribution(s) of the policy before the step
+    :param new: Distribution(s) of the policy after the step
+    :return: Tensor of shape (n_states,)
+    """
+    if isinstance(old, list):
+        return th.stack([th.distributions.kl_divergence(o, n) for o, n in zip(old, new, strict=True)], dim=1).sum(dim=1)
+    kl = th.distributions.kl_divergence(old, new)
+    # Categorical gives (n_states,), Normal and Bernoulli (n_states, action_dim)
+    return kl.flatten(start_dim=1).sum(dim=1) if kl.dim() > 1 else kl

@@ -1,0 +1,198 @@
+"""Natural Policy Gradient (thesis Algorithm 3)."""
+
+import math
+from typing import Any, TypeVar
+
+import torch as th
+from stable_baselines3.common.buffers import RolloutBuffer
+from stable_baselines3.common.policies import ActorCriticPolicy
+from stable_baselines3.common.type_aliases import GymEnv, PyTorchObs, Schedule
+
+from sb3_pg.common.natural_gradient import (
+    ConjugateGradientResult,
+    FisherVectorProduct,
+    assign_flat_parameters,
+    conjugate_gradient,
+    flat_parameters,
+)
+from sb3_pg.common.policy_gradient import PolicyBatch, PolicyGradientBase
+from sb3_pg.common.validation import check_positive, check_positive_int
+
+SelfNPG = TypeVar("SelfNPG", bound="NPG")
+
+
+def _subsample(obs: PyTorchObs, factor: int) -> PyTorchObs:
+    if isinstance(obs, dict):
+        return {key: value[::factor] for key, value in obs.items()}
+    return obs[::factor]
+
+
+class NPG(PolicyGradientBase):
+    """
+    Natural Policy Gradient (thesis Algorithm 3): the policy gradient ``g`` is replaced by the
+    natural gradient ``x = F^-1 g``, solved by conjugate gradient with Fisher-vector products
+    (the Hessian of the mean KL, eq. 3.12), and the step is ``theta += alpha_k * x`` with the
+    thesis's ``alpha_k = beta / k`` by default. With ``target_kl`` set, the step is instead
+    KL-normalised, ``sqrt(2 delta / (x^T F x)) * x`` (no line search: the "truncated natural
+    gradient").
+
+    :param policy: The policy model to use (MlpPolicy, CnnPolicy, MultiInputPolicy, ...)
+    :param env: The environment to learn from (if registered in Gym, can be str)
+    :param learning_rate: ``beta``, the base step size ``alpha_0`` of the natural step (float or
+        SB3 schedule); unused when ``target_kl`` is set
+    :param n_steps: Number of steps to run for each environment per update; ignored when
+        ``batch_episodes`` is set
+    :param batch_episodes: If set, each batch is exactly this many complete episodes
+    :param gamma: Discount factor
+    :param gae_lambda: Factor for trade-off of bias vs variance for Generalized Advantage Estimator
+    :param normalize_advantage: Whether to normalize the advantages (not in the thesis)
+    :param target_kl: If set, the KL-normalised step with this trust-region size ``delta``
+        (mean KL summed over action dimensions)
+    :param cg_max_steps: Maximum number of conjugate-gradient iterations
+    :param cg_damping: Damping added to the Fisher matrix, ``F + cg_damping * I``
+    :param cg_residual_tol: Conjugate gradient stops once the squared residual is below this
+    :param sub_sampling_factor: Fisher-vector products use every ``sub_sampling_factor``-th
+        state; the gradient and every loss use the whole batch
+    :param value_target: ``"discounted_return"`` (thesis ``R^gamma``) or ``"lambda_return"`` (SB3)
+    :param value_fitter: ``"lbfgs"`` (full batch, thesis) or ``"adam"`` (minibatches)
+    :param critic_learning_rate: Learning rate of the value fitter; ``None``: 1.0 for L-BFGS, 1e-3 for Adam
+    :param n_critic_updates: L-BFGS iterations, or Adam epochs, per iteration
+    :param batch_size: Minibatch size of the Adam value fit
+    :param step_schedule: ``"harmonic"`` (thesis: ``alpha_k = beta / (floor(k / delta) + 1)``) or ``"constant"``
+    :param schedule_delta: ``delta`` of the harmonic schedule
+    :param use_sde: Whether to use generalized State Dependent Exploration (gSDE)
+    :param sde_sample_freq: Sample a new noise matrix every n steps when using gSDE
+    :param rollout_buffer_class: Rollout buffer class to use. If ``None``, it will be automatically selected.
+    :param rollout_buffer_kwargs: Keyword arguments to pass to the rollout buffer on creation.
+    :param stats_window_size: Window size for the rollout logging (the thesis's AverageReturn uses 100)
+    :param tensorboard_log: the log location for tensorboard (if None, no logging)
+    :param policy_kwargs: additional arguments to be passed to the policy on creation
+    :param verbose: Verbosity level: 0 for no output, 1 for info messages, 2 for debug messages
+    :param seed: Seed for the pseudo random generators
+    :param device: Device (cpu, cuda, ...) on which the code should be run.
+    :param _init_setup_model: Whether or not to build the network at the creation of the instance
+    """
+
+    def __init__(
+        self,
+        policy: str | type[ActorCriticPolicy],
+        env: GymEnv | str,
+        learning_rate: float | Schedule = 0.1,
+        n_steps: int = 2048,
+        batch_episodes: int | None = None,
+        gamma: float = 0.99,
+        gae_lambda: float = 0.98,
+        normalize_advantage: bool = False,
+        target_kl: float | None = None,
+        cg_max_steps: int = 15,
+        cg_damping: float = 0.1,
+        cg_residual_tol: float = 1e-10,
+        sub_sampling_factor: int = 1,
+        value_target: str = "discounted_return",
+        value_fitter: str = "lbfgs",
+        critic_learning_rate: float | Schedule | None = None,
+        n_critic_updates: int = 10,
+        batch_size: int = 128,
+        step_schedule: str = "harmonic",
+        schedule_delta: int = 1,
+        use_sde: bool = False,
+        sde_sample_freq: int = -1,
+        rollout_buffer_class: type[RolloutBuffer] | None = None,
+        rollout_buffer_kwargs: dict[str, Any] | None = None,
+        stats_window_size: int = 100,
+        tensorboard_log: str | None = None,
+        policy_kwargs: dict[str, Any] | None = None,
+        verbose: int = 0,
+        seed: int | None = None,
+        device: th.device | str = "auto",
+        _init_setup_model: bool = True,
+    ):
+        if target_kl is not None:
+            check_positive("target_kl", target_kl)
+        check_positive_int("cg_max_steps", cg_max_steps)
+        check_positive("cg_damping", cg_damping, allow_zero=True)
+        check_positive("cg_residual_tol", cg_residual_tol, allow_zero=True)
+        check_positive_int("sub_sampling_factor", sub_sampling_factor)
+        self.target_kl = target_kl
+        self.cg_max_steps = cg_max_steps
+        self.cg_damping = cg_damping
+        self.cg_residual_tol = cg_residual_tol
+        self.sub_sampling_factor = sub_sampling_factor
+        super().__init__(
+            policy,
+            env,
+            learning_rate=learning_rate,
+            n_steps=n_steps,
+            batch_episodes=batch_episodes,
+            gamma=gamma,
+            gae_lambda=gae_lambda,
+            normalize_advantage=normalize_advantage,
+            value_target=value_target,
+            value_fitter=value_fitter,
+            critic_learning_rate=critic_learning_rate,
+            n_critic_updates=n_critic_updates,
+            batch_size=batch_size,
+            step_schedule=step_schedule,
+            schedule_delta=schedule_delta,
+            use_sde=use_sde,
+            sde_sample_freq=sde_sample_freq,
+            rollout_buffer_class=rollout_buffer_class,
+            rollout_buffer_kwargs=rollout_buffer_kwargs,
+            stats_window_size=stats_window_size,
+            tensorboard_log=tensorboard_log,
+            policy_kwargs=policy_kwargs,
+            verbose=verbose,
+            device=device,
+            seed=seed,
+            _init_setup_model=_init_setup_model,
+        )
+
+    def _natural_direction(self, batch: PolicyBatch) -> tuple[FisherVectorProduct, ConjugateGradientResult]:
+        """Solve ``(F + cg_damping I) x = g`` by conjugate gradient (Algorithm 3 line 6)."""
+        fisher_vector_product = FisherVectorProduct(
+            self.policy, batch.params, _subsample(batch.observations, self.sub_sampling_factor), damping=self.cg_damping
+        )
+        result = conjugate_gradient(fisher_vector_product, batch.gradient, self.cg_max_steps, self.cg_residual_tol)
+        return fisher_vector_product, result
+
+    def _policy_step(self, batch: PolicyBatch, step_size: float) -> dict[str, Any]:
+        fisher_vector_product, cg = self._natural_direction(batch)
+        logs: dict[str, Any] = {"cg_iterations": cg.iterations, "cg_residual": cg.residual_norm}
+        if not bool(th.isfinite(cg.solution).all()):
+            return {**logs, "skipped": True}
+        logs.update(self._step_along(batch, cg.solution, fisher_vector_product, step_size))
+        return logs
+
+    def _kl_normalised_scale(self, direction: th.Tensor, fisher_vector_product: FisherVectorProduct, max_kl: float) -> float:
+        """``sqrt(2 delta / (x^T F x))`` (thesis eq. 4.13); 0 where ``x^T F x`` is not a positive number."""
+        curvature = float(direction.dot(fisher_vector_product(direction)))
+        if not math.isfinite(curvature) or curvature <= 1e-12:
+            return 0.0
+        return math.sqrt(2.0 * max_kl / curvature)
+
+    def _step_along(
+        self, batch: PolicyBatch, direction: th.Tensor, fisher_vector_product: FisherVectorProduct, step_size: float
+    ) -> dict[str, Any]:
+        """Algorithm 3 line 7, ``theta_k + alpha_k x``, or the KL-normalised step when ``target_kl`` is set."""
+        if self.target_kl is not None:
+            step_size = self._kl_normalised_scale(direction, fisher_vector_product, self.target_kl)
+        assign_flat_parameters(batch.params, flat_parameters(batch.params) + step_size * direction)
+        return {"step_size": step_size}
+
+    def learn(
+        self: SelfNPG,
+        total_timesteps: int,
+        callback: Any = None,
+        log_interval: int = 1,
+        tb_log_name: str = "NPG",
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> SelfNPG:
+        return super().learn(
+            total_timesteps=total_timesteps,
+            callback=callback,
+            log_interval=log_interval,
+            tb_log_name=tb_log_name,
+            reset_num_timesteps=reset_num_timesteps,
+            progress_bar=progress_bar,
+        )

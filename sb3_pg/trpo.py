@@ -1,0 +1,188 @@
+"""Trust Region Policy Optimization (thesis Algorithms 4 and 5)."""
+
+from typing import Any, TypeVar
+
+import torch as th
+from stable_baselines3.common.buffers import RolloutBuffer
+from stable_baselines3.common.policies import ActorCriticPolicy
+from stable_baselines3.common.type_aliases import GymEnv, Schedule
+
+from sb3_pg.common.natural_gradient import FisherVectorProduct, backtracking_line_search
+from sb3_pg.common.policy_gradient import PolicyBatch
+from sb3_pg.common.validation import check_positive_int, check_unit_interval
+from sb3_pg.npg import NPG
+
+SelfTRPO = TypeVar("SelfTRPO", bound="TRPO")
+
+
+class TRPO(NPG):
+    """
+    Trust Region Policy Optimization (thesis Algorithm 5): NPG's natural direction ``x``, the
+    step ``sqrt(2 delta / (x^T F x)) * x`` (eq. 4.13), then Algorithm 4's backtracking line
+    search: the first ``shrinking_factor^i`` fraction of the step whose surrogate gain is at least
+    ``accept_ratio * g^T (theta - theta_k)`` and whose mean ``KL(pi_k || pi_theta)`` is at most
+    ``target_kl`` is kept; if none, the policy stays exactly at ``theta_k``.
+
+    ``target_kl`` is the true mean KL, summed over action dimensions. sb3-contrib's ``TRPO``
+    averages over action dimensions instead: its ``target_kl`` equals ours divided by the
+    action dimension (see docs/trpo.md).
+
+    :param policy: The policy model to use (MlpPolicy, CnnPolicy, MultiInputPolicy, ...)
+    :param env: The environment to learn from (if registered in Gym, can be str)
+    :param learning_rate: Learning rate of the value fitter, float or schedule (as in
+        sb3-contrib's TRPO, whose policy step has no learning rate); ``None``: 1.0 for L-BFGS,
+        1e-3 for Adam
+    :param n_steps: Number of steps to run for each environment per update; ignored when
+        ``batch_episodes`` is set
+    :param batch_episodes: If set, each batch is exactly this many complete episodes
+    :param gamma: Discount factor
+    :param gae_lambda: Factor for trade-off of bias vs variance for Generalized Advantage Estimator
+    :param normalize_advantage: Whether to normalize the advantages (not in the thesis)
+    :param target_kl: Trust-region size ``delta``: maximum mean KL of an accepted step
+    :param cg_max_steps: Maximum number of conjugate-gradient iterations
+    :param cg_damping: Damping added to the Fisher matrix, ``F + cg_damping * I``
+    :param cg_residual_tol: Conjugate gradient stops once the squared residual is below this
+    :param line_search_shrinking_factor: Backtrack ratio ``alpha`` of Algorithm 4
+    :param line_search_max_iter: Step sizes tried: the full step and ``line_search_max_iter - 1``
+        backtracks (Table 4.1's 15 backtracks are 16)
+    :param accept_ratio: ``epsilon`` of Algorithm 4: fraction of the linearly expected gain an
+        accepted step must reach
+    :param sub_sampling_factor: Fisher-vector products use every ``sub_sampling_factor``-th
+        state; the gradient and the line search use the whole batch
+    :param value_target: ``"discounted_return"`` (thesis ``R^gamma``) or ``"lambda_return"`` (SB3)
+    :param value_fitter: ``"lbfgs"`` (full batch, thesis) or ``"adam"`` (minibatches, sb3-contrib)
+    :param n_critic_updates: L-BFGS iterations, or Adam epochs, per iteration
+    :param batch_size: Minibatch size of the Adam value fit
+    :param use_sde: Whether to use generalized State Dependent Exploration (gSDE)
+    :param sde_sample_freq: Sample a new noise matrix every n steps when using gSDE
+    :param rollout_buffer_class: Rollout buffer class to use. If ``None``, it will be automatically selected.
+    :param rollout_buffer_kwargs: Keyword arguments to pass to the rollout buffer on creation.
+    :param stats_window_size: Window size for the rollout logging (the thesis's AverageReturn uses 100)
+    :param tensorboard_log: the log location for tensorboard (if None, no logging)
+    :param policy_kwargs: additional arguments to be passed to the policy on creation
+    :param verbose: Verbosity level: 0 for no output, 1 for info messages, 2 for debug messages
+    :param seed: Seed for the pseudo random generators
+    :param device: Device (cpu, cuda, ...) on which the code should be run.
+    :param _init_setup_model: Whether or not to build the network at the creation of the instance
+    """
+
+    def __init__(
+        self,
+        policy: str | type[ActorCriticPolicy],
+        env: GymEnv | str,
+        learning_rate: float | Schedule | None = None,
+        n_steps: int = 2048,
+        batch_episodes: int | None = None,
+        gamma: float = 0.99,
+        gae_lambda: float = 0.98,
+        normalize_advantage: bool = False,
+        target_kl: float = 0.01,
+        cg_max_steps: int = 15,
+        cg_damping: float = 0.1,
+        cg_residual_tol: float = 1e-10,
+        line_search_shrinking_factor: float = 0.8,
+        line_search_max_iter: int = 16,
+        accept_ratio: float = 0.1,
+        sub_sampling_factor: int = 1,
+        value_target: str = "discounted_return",
+        value_fitter: str = "lbfgs",
+        n_critic_updates: int = 10,
+        batch_size: int = 128,
+        use_sde: bool = False,
+        sde_sample_freq: int = -1,
+        rollout_buffer_class: type[RolloutBuffer] | None = None,
+        rollout_buffer_kwargs: dict[str, Any] | None = None,
+        stats_window_size: int = 100,
+        tensorboard_log: str | None = None,
+        policy_kwargs: dict[str, Any] | None = None,
+        verbose: int = 0,
+        seed: int | None = None,
+        device: th.device | str = "auto",
+        _init_setup_model: bool = True,
+    ):
+        if target_kl is None:
+            raise ValueError("target_kl must be a finite number > 0, got None")
+        check_unit_interval("line_search_shrinking_factor", line_search_shrinking_factor, open_interval=True)
+        check_unit_interval("accept_ratio", accept_ratio, open_interval=True)
+        check_positive_int("line_search_max_iter", line_search_max_iter)
+        self.line_search_shrinking_factor = line_search_shrinking_factor
+        self.line_search_max_iter = line_search_max_iter
+        self.accept_ratio = accept_ratio
+        super().__init__(
+            policy,
+            env,
+            # The policy step has no step-size schedule: the trust region sets it
+            learning_rate=1.0,
+            n_steps=n_steps,
+            batch_episodes=batch_episodes,
+            gamma=gamma,
+            gae_lambda=gae_lambda,
+            normalize_advantage=normalize_advantage,
+            target_kl=target_kl,
+            cg_max_steps=cg_max_steps,
+            cg_damping=cg_damping,
+            cg_residual_tol=cg_residual_tol,
+            sub_sampling_factor=sub_sampling_factor,
+            value_target=value_target,
+            value_fitter=value_fitter,
+            critic_learning_rate=learning_rate,
+            n_critic_updates=n_critic_updates,
+            batch_size=batch_size,
+            step_schedule="constant",
+            use_sde=use_sde,
+            sde_sample_freq=sde_sample_freq,
+            rollout_buffer_class=rollout_buffer_class,
+            rollout_buffer_kwargs=rollout_buffer_kwargs,
+            stats_window_size=stats_window_size,
+            tensorboard_log=tensorboard_log,
+            policy_kwargs=policy_kwargs,
+            verbose=verbose,
+            device=device,
+            seed=seed,
+            _init_setup_model=_init_setup_model,
+        )
+
+    def _step_along(
+        self, batch: PolicyBatch, direction: th.Tensor, fisher_vector_product: FisherVectorProduct, step_size: float
+    ) -> dict[str, Any]:
+        """Algorithm 5 lines 6-7: the KL-scaled step, shortened by Algorithm 4's line search."""
+        assert self.target_kl is not None
+        scale = self._kl_normalised_scale(direction, fisher_vector_product, self.target_kl)
+        with th.no_grad():
+            result = backtracking_line_search(
+                batch.params,
+                scale * direction,
+                batch.gradient,
+                evaluate=lambda: self._surrogate_and_kl(batch),
+                max_kl=self.target_kl,
+                accept_ratio=self.accept_ratio,
+                shrinking_factor=self.line_search_shrinking_factor,
+                max_iter=self.line_search_max_iter,
+            )
+        accepted_fraction = self.line_search_shrinking_factor**result.backtracks if result.accepted else 0.0
+        return {
+            "step_size": scale * accepted_fraction,
+            "surrogate_improvement": result.improvement if result.accepted else 0.0,
+            "expected_improvement": result.expected_improvement,
+            "improvement_ratio": result.improvement_ratio,
+            "line_search_backtracks": result.backtracks,
+            "line_search_success": float(result.accepted),
+        }
+
+    def learn(
+        self: SelfTRPO,
+        total_timesteps: int,
+        callback: Any = None,
+        log_interval: int = 1,
+        tb_log_name: str = "TRPO",
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> SelfTRPO:
+        return super().learn(
+            total_timesteps=total_timesteps,
+            callback=callback,
+            log_interval=log_interval,
+            tb_log_name=tb_log_name,
+            reset_num_timesteps=reset_num_timesteps,
+            progress_bar=progress_bar,
+        )

@@ -1,0 +1,165 @@
+"""Vanilla Policy Gradient: REINFORCE with a learned baseline, optionally with GAE (thesis Algorithms 1 and 2)."""
+
+from typing import Any, TypeVar
+
+import torch as th
+from stable_baselines3.common.buffers import RolloutBuffer
+from stable_baselines3.common.policies import ActorCriticPolicy
+from stable_baselines3.common.type_aliases import GymEnv, Schedule
+from stable_baselines3.common.utils import update_learning_rate
+
+from sb3_pg.common.policy_gradient import PolicyBatch, PolicyGradientBase
+from sb3_pg.common.policy_parts import actor_parameters
+
+SelfVanillaPG = TypeVar("SelfVanillaPG", bound="VanillaPG")
+
+
+class VanillaPG(PolicyGradientBase):
+    """
+    Vanilla Policy Gradient (thesis Algorithms 1 and 2): each iteration takes one gradient step
+    on ``-mean_n(A_n log pi(a_n | s_n))`` over the whole batch with the policy's optimizer
+    (``policy_kwargs=dict(optimizer_class=th.optim.SGD)`` for the thesis's plain SGD; SB3's
+    default is Adam), over the actor's parameters only; then fits the baseline apart.
+
+    Algorithm 1 is ``batch_episodes=m, gamma=1, gae_lambda=1``; Algorithm 2 is the default
+    batch of ``n_steps * n_envs`` transitions with GAE.
+
+    :param policy: The policy model to use (MlpPolicy, CnnPolicy, MultiInputPolicy, ...)
+    :param env: The environment to learn from (if registered in Gym, can be str)
+    :param learning_rate: Policy step size ``alpha_0`` (the optimizer's learning rate), a float or
+        an SB3 schedule of the remaining progress
+    :param n_steps: Number of steps to run for each environment per update (batch
+        ``n_steps * n_envs``); ignored when ``batch_episodes`` is set
+    :param batch_episodes: If set, each batch is exactly this many complete episodes (Algorithm 1)
+    :param gamma: Discount factor
+    :param gae_lambda: Factor for trade-off of bias vs variance for Generalized Advantage Estimator
+    :param normalize_advantage: Whether to normalize the advantages (not in the thesis)
+    :param max_grad_norm: If set, clip the policy gradient to this norm (not in the thesis)
+    :param value_target: ``"discounted_return"`` (thesis ``R^gamma``) or ``"lambda_return"`` (SB3)
+    :param value_fitter: ``"lbfgs"`` (full batch, thesis) or ``"adam"`` (minibatches)
+    :param critic_learning_rate: Learning rate of the value fitter; ``None``: 1.0 for L-BFGS, 1e-3 for Adam
+    :param n_critic_updates: L-BFGS iterations, or Adam epochs, per iteration
+    :param batch_size: Minibatch size of the Adam value fit
+    :param step_schedule: ``"constant"`` or ``"harmonic"`` (``alpha_k = alpha_0 / (floor(k / delta) + 1)``)
+    :param schedule_delta: ``delta`` of the harmonic schedule
+    :param use_sde: Whether to use generalized State Dependent Exploration (gSDE)
+    :param sde_sample_freq: Sample a new noise matrix every n steps when using gSDE
+    :param rollout_buffer_class: Rollout buffer class to use. If ``None``, it will be automatically selected.
+    :param rollout_buffer_kwargs: Keyword arguments to pass to the rollout buffer on creation.
+    :param stats_window_size: Window size for the rollout logging (the thesis's AverageReturn uses 100)
+    :param tensorboard_log: the log location for tensorboard (if None, no logging)
+    :param policy_kwargs: additional arguments to be passed to the policy on creation
+    :param verbose: Verbosity level: 0 for no output, 1 for info messages, 2 for debug messages
+    :param seed: Seed for the pseudo random generators
+    :param device: Device (cpu, cuda, ...) on which the code should be run.
+    :param _init_setup_model: Whether or not to build the network at the creation of the instance
+    """
+
+    def __init__(
+        self,
+        policy: str | type[ActorCriticPolicy],
+        env: GymEnv | str,
+        learning_rate: float | Schedule = 1e-2,
+        n_steps: int = 2048,
+        batch_episodes: int | None = None,
+        gamma: float = 0.99,
+        gae_lambda: float = 0.98,
+        normalize_advantage: bool = False,
+        max_grad_norm: float | None = None,
+        value_target: str = "discounted_return",
+        value_fitter: str = "lbfgs",
+        critic_learning_rate: float | Schedule | None = None,
+        n_critic_updates: int = 10,
+        batch_size: int = 128,
+        step_schedule: str = "constant",
+        schedule_delta: int = 1,
+        use_sde: bool = False,
+        sde_sample_freq: int = -1,
+        rollout_buffer_class: type[RolloutBuffer] | None = None,
+        rollout_buffer_kwargs: dict[str, Any] | None = None,
+        stats_window_size: int = 100,
+        tensorboard_log: str | None = None,
+        policy_kwargs: dict[str, Any] | None = None,
+        verbose: int = 0,
+        seed: int | None = None,
+        device: th.device | str = "auto",
+        _init_setup_model: bool = True,
+    ):
+        if max_grad_norm is not None and not max_grad_norm > 0:
+            raise ValueError(f"max_grad_norm must be None or positive, got {max_grad_norm!r}")
+        super().__init__(
+            policy,
+            env,
+            learning_rate=learning_rate,
+            n_steps=n_steps,
+            batch_episodes=batch_episodes,
+            gamma=gamma,
+            gae_lambda=gae_lambda,
+            normalize_advantage=normalize_advantage,
+            value_target=value_target,
+            value_fitter=value_fitter,
+            critic_learning_rate=critic_learning_rate,
+            n_critic_updates=n_critic_updates,
+            batch_size=batch_size,
+            step_schedule=step_schedule,
+            schedule_delta=schedule_delta,
+            use_sde=use_sde,
+            sde_sample_freq=sde_sample_freq,
+            rollout_buffer_class=rollout_buffer_class,
+            rollout_buffer_kwargs=rollout_buffer_kwargs,
+            stats_window_size=stats_window_size,
+            tensorboard_log=tensorboard_log,
+            policy_kwargs=policy_kwargs,
+            verbose=verbose,
+            device=device,
+            seed=seed,
+            _init_setup_model=False,
+        )
+        # max_grad_norm is SB3's attribute (inf, unused, in the base); here it is ours
+        self.max_grad_norm = max_grad_norm  # type: ignore[assignment]
+        if _init_setup_model:
+            self._setup_model()
+
+    def _setup_model(self) -> None:
+        super()._setup_model()
+        # The policy's optimizer (its class and kwargs, as the user chose) over the actor only
+        self.policy.optimizer = self.policy.optimizer_class(
+            actor_parameters(self.policy), lr=self.step_size_schedule(0, 1.0), **self.policy.optimizer_kwargs
+        )
+
+    def _policy_step(self, batch: PolicyBatch, step_size: float) -> dict[str, Any]:
+        """One optimizer step along the policy gradient (Algorithm 1 line 9, Algorithm 2 line 12)."""
+        update_learning_rate(self.policy.optimizer, step_size)
+        self.policy.optimizer.zero_grad()
+        offset = 0
+        for param in batch.params:
+            n = param.numel()
+            # The optimizer minimises: its gradient is that of the loss -mean(A log pi)
+            param.grad = -batch.gradient[offset : offset + n].view_as(param).clone()
+            offset += n
+        if self.max_grad_norm is not None:
+            th.nn.utils.clip_grad_norm_(batch.params, self.max_grad_norm)
+        self.policy.optimizer.step()
+        return {"step_size": step_size}
+
+    def learn(
+        self: SelfVanillaPG,
+        total_timesteps: int,
+        callback: Any = None,
+        log_interval: int = 1,
+        tb_log_name: str = "VanillaPG",
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> SelfVanillaPG:
+        return super().learn(
+            total_timesteps=total_timesteps,
+            callback=callback,
+            log_interval=log_interval,
+            tb_log_name=tb_log_name,
+            reset_num_timesteps=reset_num_timesteps,
+            progress_bar=progress_bar,
+        )
+
+
+#: Acronym alias
+VPG = VanillaPG
