@@ -48,13 +48,14 @@ def assign_flat_parameters(params: Sequence[nn.Parameter], flat: th.Tensor) -> N
     :param params: Parameters to overwrite
     :param flat: Flat vector with as many elements as ``params`` together
     """
+    n_params = sum(p.numel() for p in params)
+    if n_params != flat.numel():
+        raise ValueError(f"flat vector has {flat.numel()} elements, the parameters {n_params}")
     offset = 0
     for param in params:
         n = param.numel()
         param.copy_(flat[offset : offset + n].view_as(param))
         offset += n
-    if offset != flat.numel():
-        raise ValueError(f"flat vector has {flat.numel()} elements, the parameters {offset}")
 
 
 @dataclass

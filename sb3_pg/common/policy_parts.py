@@ -9,6 +9,7 @@ from collections.abc import Sequence
 import torch as th
 from stable_baselines3.common.distributions import DiagGaussianDistribution, StateDependentNoiseDistribution
 from stable_baselines3.common.policies import ActorCriticPolicy
+from stable_baselines3.common.preprocessing import preprocess_obs
 from stable_baselines3.common.type_aliases import PyTorchObs
 from torch import nn
 
@@ -55,6 +56,11 @@ def critic_parameters(policy: ActorCriticPolicy) -> list[nn.Parameter]:
     return _unique_parameters(modules, exclude={id(p) for p in actor_parameters(policy)})
 
 
+def _features(policy: ActorCriticPolicy, obs: PyTorchObs, extractor: nn.Module) -> th.Tensor:
+    # ActorCriticPolicy.extract_features ignores the extractor it is given when not shared
+    return extractor(preprocess_obs(obs, policy.observation_space, normalize_images=policy.normalize_images))
+
+
 def predict_values_for_fit(policy: ActorCriticPolicy, obs: PyTorchObs) -> th.Tensor:
     """
     Value predictions whose graph reaches the critic's parameters only.
@@ -68,9 +74,9 @@ def predict_values_for_fit(policy: ActorCriticPolicy, obs: PyTorchObs) -> th.Ten
     """
     if policy.share_features_extractor:
         with th.no_grad():
-            features = policy.extract_features(obs, policy.features_extractor)
+            features = _features(policy, obs, policy.features_extractor)
     else:
-        features = policy.extract_features(obs, policy.vf_features_extractor)  # type: ignore[call-arg]
+        features = _features(policy, obs, policy.vf_features_extractor)
     return policy.value_net(policy.mlp_extractor.forward_critic(features)).flatten()
 
 
@@ -84,7 +90,7 @@ def distribution_inputs(policy: ActorCriticPolicy, obs: PyTorchObs) -> tuple[th.
     :param obs: Observations
     :return: Tuple of tensors
     """
-    features = policy.extract_features(obs, policy.pi_features_extractor)  # type: ignore[call-arg]
+    features = _features(policy, obs, policy.pi_features_extractor)
     latent_pi = policy.mlp_extractor.forward_actor(features)
     mean_actions = policy.action_net(latent_pi)
     # Decided by the distribution's type: under torch.func, ``policy.log_std`` is a plain tensor
