@@ -9,6 +9,7 @@ from stable_baselines3.common.type_aliases import GymEnv, Schedule
 
 from sb3_pg.common.natural_gradient import FisherVectorProduct, backtracking_line_search
 from sb3_pg.common.policy_gradient import PolicyBatch
+from sb3_pg.common.schedules import validate_step_size
 from sb3_pg.common.validation import check_positive_int, check_unit_interval
 from sb3_pg.npg import NPG
 
@@ -102,6 +103,8 @@ class TRPO(NPG):
     ):
         if target_kl is None:
             raise ValueError("target_kl must be a finite number > 0, got None")
+        if learning_rate is not None:
+            validate_step_size("learning_rate", learning_rate)
         check_unit_interval("line_search_shrinking_factor", line_search_shrinking_factor, open_interval=True)
         check_unit_interval("accept_ratio", accept_ratio, open_interval=True)
         check_positive_int("line_search_max_iter", line_search_max_iter)

@@ -144,7 +144,8 @@ class FisherVectorProduct:
         self._names = [names[id(p)] for p in params]
         self._shapes = [p.shape for p in params]
         self._sizes = [p.numel() for p in params]
-        primals = {name: p.detach() for name, p in zip(self._names, params, strict=True)}
+        # A copy: the parameters move in place after the products are set up
+        primals = {name: p.detach().clone() for name, p in zip(self._names, params, strict=True)}
 
         def inputs_of(theta: dict[str, th.Tensor]) -> tuple[th.Tensor, ...]:
             return functional_call(module, theta, (obs,), strict=False)

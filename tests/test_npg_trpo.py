@@ -1,0 +1,99 @@
+"""NPG's direction and step, TRPO's trust region."""
+
+import pytest
+import torch as th
+
+from sb3_pg import NPG, TRPO
+from sb3_pg.common.natural_gradient import flat_parameters
+from tests.test_natural_gradient import explicit_fisher
+
+
+def _batch(model):
+    model._setup_learn(10**6, None)
+    model.collect_rollouts(model.env, model._init_callback(None), model.rollout_buffer, model.n_steps)
+    return model._policy_batch(next(model.rollout_buffer.get(batch_size=None)))[0]
+
+
+@pytest.mark.parametrize("env_id", ["CartPole-v1", "Pendulum-v1"])
+def test_npg_direction_equals_damped_fisher_solve(env_id):
+    kwargs = dict(n_steps=32, seed=0, cg_damping=0.1, cg_max_steps=200, cg_residual_tol=1e-14, policy_kwargs=dict(net_arch=[4]))
+    model = NPG("MlpPolicy", env_id, **kwargs)
+    batch = _batch(model)
+    _, cg = model._natural_direction(batch)
+    fisher = explicit_fisher(model.policy, batch.params, batch.observations)
+    expected = th.linalg.solve(fisher + 0.1 * th.eye(len(batch.gradient)), batch.gradient)
+    th.testing.assert_close(cg.solution, expected, atol=1e-4, rtol=1e-3)
+
+
+def test_npg_steps_alpha_k_times_natural_gradient():
+    model = NPG("MlpPolicy", "CartPole-v1", n_steps=32, seed=0, learning_rate=0.3, policy_kwargs=dict(net_arch=[4]))
+    batch = _batch(model)
+    fvp, cg = model._natural_direction(batch)
+    before = flat_parameters(batch.params)
+    model._step_along(batch, cg.solution, fvp, 0.3 / 4)
+    th.testing.assert_close(flat_parameters(batch.params), before + 0.3 / 4 * cg.solution)
+
+
+def test_npg_kl_normalised_step_has_quadratic_kl_equal_to_target():
+    model = NPG("MlpPolicy", "CartPole-v1", n_steps=64, seed=0, target_kl=0.004, policy_kwargs=dict(net_arch=[8]))
+    batch = _batch(model)
+    fvp, cg = model._natural_direction(batch)
+    logs = model._step_along(batch, cg.solution, fvp, 123.0)  # alpha_k ignored
+    step = logs["step_size"] * cg.solution
+    assert 0.5 * float(step.dot(fvp(step))) == pytest.approx(0.004, rel=1e-4)
+    # The true KL of a small step is close to its quadratic model with the undamped Fisher
+    undamped = 0.5 * float(step.dot(fvp(step)) - model.cg_damping * step.dot(step))
+    assert model._surrogate_and_kl(batch)[1] == pytest.approx(undamped, rel=0.2)
+
+
+@pytest.mark.parametrize("env_id", ["CartPole-v1", "Pendulum-v1"])
+def test_every_accepted_trpo_step_is_inside_the_trust_region(env_id):
+    model = TRPO("MlpPolicy", env_id, n_steps=128, seed=1, target_kl=0.002, policy_kwargs=dict(net_arch=[16]))
+    accepted = 0
+    for _ in range(6):
+        model.learn(128, reset_num_timesteps=False)
+        logs = model.logger.name_to_value
+        if logs["train/line_search_success"]:
+            accepted += 1
+            assert logs["train/kl_divergence"] <= 0.002
+            assert logs["train/surrogate_improvement"] >= 0.1 * logs["train/expected_improvement"] > 0
+        else:
+            assert logs["train/kl_divergence"] == 0.0 and logs["train/improvement_ratio"] == 0.0
+    assert accepted > 0
+
+
+def test_trpo_restores_policy_when_line_search_fails():
+    model = TRPO("MlpPolicy", "CartPole-v1", n_steps=64, seed=0, policy_kwargs=dict(net_arch=[8]))
+    batch = _batch(model)
+    fvp, cg = model._natural_direction(batch)
+    before = [p.detach().clone() for p in batch.params]
+    logs = model._step_along(batch, -cg.solution, fvp, 1.0)  # uphill for the loss: cannot improve
+    assert logs["line_search_success"] == 0.0 and logs["step_size"] == 0.0
+    assert all(th.equal(p, q) for p, q in zip(batch.params, before, strict=True))
+
+
+def test_trpo_learning_rate_is_the_critics():
+    model = TRPO("MlpPolicy", "CartPole-v1", learning_rate=3e-4, value_fitter="adam")
+    assert model.critic_optimizer.param_groups[0]["lr"] == 3e-4
+    assert TRPO("MlpPolicy", "CartPole-v1").critic_optimizer.param_groups[0]["lr"] == 1.0
+
+
+@pytest.mark.parametrize(
+    "algo, kwargs, match",
+    [
+        (NPG, dict(target_kl=0.0), "target_kl"),
+        (NPG, dict(cg_max_steps=0), "cg_max_steps"),
+        (NPG, dict(cg_damping=-1.0), "cg_damping"),
+        (NPG, dict(sub_sampling_factor=0), "sub_sampling_factor"),
+        (NPG, dict(learning_rate=-0.1), "learning_rate"),
+        (TRPO, dict(target_kl=-0.01), "target_kl"),
+        (TRPO, dict(target_kl=None), "target_kl"),
+        (TRPO, dict(line_search_shrinking_factor=1.0), "line_search_shrinking_factor"),
+        (TRPO, dict(accept_ratio=0.0), "accept_ratio"),
+        (TRPO, dict(line_search_max_iter=0), "line_search_max_iter"),
+        (TRPO, dict(learning_rate=0.0), "learning_rate"),
+    ],
+)
+def test_bad_arguments(algo, kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        algo("MlpPolicy", "CartPole-v1", **kwargs)
