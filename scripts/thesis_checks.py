@@ -19,6 +19,7 @@ from stable_baselines3.common.utils import safe_mean
 from torch import nn
 
 from sb3_pg import NPG, TRPO, VanillaPG
+from sb3_pg.common.callbacks import StopTrainingOnIterations
 
 MLP32_ELU = dict(net_arch=dict(pi=[32], vf=[32]), activation_fn=nn.ELU)
 MLP64_ELU = dict(net_arch=dict(pi=[64, 64], vf=[64, 64]), activation_fn=nn.ELU)
@@ -65,25 +66,12 @@ def run(name: str, seed: int, out: Path) -> None:
     model = algo("MlpPolicy", env, seed=seed, **kwargs)
     recorder = IterationRecorder(path, {})
     start = time.time()
-    # Stops at the first step after `iterations` rollouts (and their updates)
-    model.learn(10**9, callback=[recorder, _StopAfter(iterations)])
+    model.learn(10**9, callback=[recorder, StopTrainingOnIterations(iterations)])
     result = dict(config=name, algo=algo.__name__, env=env_id, seed=seed, iterations=len(recorder.curve),
                   average_return=recorder.curve, timesteps=recorder.steps, wall_time_s=time.time() - start)
     out.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(result))
     print(name, seed, "final AverageReturn", recorder.curve[-1], f"{result['wall_time_s']:.0f}s", flush=True)
-
-
-class _StopAfter(BaseCallback):
-    def __init__(self, iterations: int):
-        super().__init__()
-        self.iterations, self.done = iterations, 0
-
-    def _on_step(self) -> bool:
-        return self.done < self.iterations
-
-    def _on_rollout_end(self) -> None:
-        self.done += 1
 
 
 if __name__ == "__main__":

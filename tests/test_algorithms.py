@@ -199,3 +199,11 @@ def test_bad_arguments_raise_before_anything_is_built(algo, kwargs, match, monke
     with pytest.raises(ValueError, match=match):
         algo("MlpPolicy", "CartPole-v1", **kwargs)
     assert not built
+
+
+def test_stop_after_iterations_in_episode_mode():
+    from sb3_pg.common.callbacks import StopTrainingOnIterations
+
+    model = VanillaPG("MlpPolicy", "CartPole-v1", batch_episodes=2, seed=0, policy_kwargs=dict(net_arch=[8]))
+    model.learn(10**9, callback=StopTrainingOnIterations(3))
+    assert model._n_updates == 3
