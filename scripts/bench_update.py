@@ -38,7 +38,7 @@ def bench(env_id: str, n_steps: int, repeats: int) -> dict:
     env = make_vec_env(env_id, n_envs=1, seed=0)
     common = dict(n_steps=n_steps, cg_max_steps=15, cg_damping=0.1, n_critic_updates=10, batch_size=128, seed=0)
     ours = TRPO("MlpPolicy", env, target_kl=0.01 * _action_dim(env_id), value_fitter="adam", learning_rate=1e-3,
-                line_search_max_iter=10, value_target="lambda_return", **common)
+                line_search_max_iter=10, value_target="lambda_return", normalize_advantage=True, **common)
     theirs = ContribTRPO("MlpPolicy", env, target_kl=0.01, learning_rate=1e-3, **common)
     ours._setup_learn(n_steps, None)
     ours.collect_rollouts(ours.env, ours._init_callback(None), ours.rollout_buffer, n_steps)
