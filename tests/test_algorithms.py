@@ -12,6 +12,7 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from sb3_pg import NPG, TRPO, VanillaPG
 from sb3_pg.common.natural_gradient import flat_parameters
 from sb3_pg.common.policy_parts import actor_parameters, critic_parameters
+from tests.helpers import collect_one_rollout
 
 ALGOS = [VanillaPG, NPG, TRPO]
 
@@ -120,8 +121,7 @@ def test_value_fit_lowers_loss_and_leaves_policy_unchanged(value_fitter, share):
         critic_learning_rate=3e-2 if value_fitter == "adam" else None,
         policy_kwargs=dict(features_extractor_class=SharedTrunk, share_features_extractor=share, net_arch=[16]),
     )
-    model._setup_learn(256, None)
-    model.collect_rollouts(model.env, model._init_callback(None), model.rollout_buffer, model.n_steps)
+    collect_one_rollout(model)
     actor_before = flat_parameters(actor_parameters(model.policy))
     critic_before = flat_parameters(critic_parameters(model.policy))
     if share:
@@ -138,8 +138,7 @@ def test_value_fit_lowers_loss_and_leaves_policy_unchanged(value_fitter, share):
 @pytest.mark.parametrize("algo", ALGOS)
 def test_non_finite_gradient_never_reaches_the_policy(algo):
     model = algo("MlpPolicy", "CartPole-v1", n_steps=64, seed=0, policy_kwargs=dict(net_arch=[8]))
-    model._setup_learn(64, None)
-    model.collect_rollouts(model.env, model._init_callback(None), model.rollout_buffer, model.n_steps)
+    collect_one_rollout(model)
     model.rollout_buffer.advantages[3] = np.nan
     before = flat_parameters(actor_parameters(model.policy))
     model.train()
@@ -155,8 +154,7 @@ def test_non_finite_gradient_never_reaches_the_policy(algo):
 @pytest.mark.parametrize("algo", ALGOS)
 def test_non_finite_targets_leave_the_critic_unchanged(algo):
     model = algo("MlpPolicy", "CartPole-v1", n_steps=64, seed=0, policy_kwargs=dict(net_arch=[8]))
-    model._setup_learn(64, None)
-    model.collect_rollouts(model.env, model._init_callback(None), model.rollout_buffer, model.n_steps)
+    collect_one_rollout(model)
     model.rollout_buffer.returns[5] = np.inf
     before = flat_parameters(critic_parameters(model.policy))
     model._fit_value_function()

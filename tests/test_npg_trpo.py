@@ -5,12 +5,12 @@ import torch as th
 
 from sb3_pg import NPG, TRPO
 from sb3_pg.common.natural_gradient import flat_parameters
+from tests.helpers import collect_one_rollout
 from tests.test_natural_gradient import explicit_fisher
 
 
 def _batch(model):
-    model._setup_learn(10**6, None)
-    model.collect_rollouts(model.env, model._init_callback(None), model.rollout_buffer, model.n_steps)
+    collect_one_rollout(model)
     return model._policy_batch(next(model.rollout_buffer.get(batch_size=None)))[0]
 
 

@@ -8,16 +8,11 @@ from stable_baselines3.common.env_util import make_vec_env
 from sb3_pg import VanillaPG
 from sb3_pg.common.natural_gradient import flat_parameters
 from sb3_pg.common.policy_parts import actor_parameters
-
-
-def _collected(model):
-    model._setup_learn(10**6, None)
-    model.collect_rollouts(model.env, model._init_callback(None), model.rollout_buffer, model.n_steps)
-    return model
+from tests.helpers import collect_one_rollout
 
 
 def test_policy_gradient_equals_hand_computed_reinforce_gradient():
-    model = _collected(VanillaPG("MlpPolicy", "CartPole-v1", n_steps=16, seed=0, policy_kwargs=dict(net_arch=[4])))
+    model = collect_one_rollout(VanillaPG("MlpPolicy", "CartPole-v1", n_steps=16, seed=0, policy_kwargs=dict(net_arch=[4])))
     data = next(model.rollout_buffer.get(batch_size=None))
     batch, _ = model._policy_batch(data)
     params = actor_parameters(model.policy)
@@ -33,7 +28,7 @@ def test_policy_gradient_equals_hand_computed_reinforce_gradient():
 
 
 def test_sgd_step_moves_actor_by_learning_rate_times_gradient():
-    model = _collected(
+    model = collect_one_rollout(
         VanillaPG("MlpPolicy", "CartPole-v1", n_steps=16, seed=0, learning_rate=0.05, policy_kwargs=dict(optimizer_class=th.optim.SGD))
     )
     data = next(model.rollout_buffer.get(batch_size=None))
@@ -69,7 +64,7 @@ def test_episode_batch_holds_exactly_m_whole_episodes(n_envs, m):
 def test_discounted_return_target_is_thesis_r_gamma():
     gamma = 0.9
     env = make_vec_env("CartPole-v1", n_envs=1, seed=0)
-    model = _collected(VanillaPG("MlpPolicy", env, n_steps=64, gamma=gamma, gae_lambda=0.5, seed=0))
+    model = collect_one_rollout(VanillaPG("MlpPolicy", env, n_steps=64, gamma=gamma, gae_lambda=0.5, seed=0))
     buffer = model.rollout_buffer
     rewards, starts, values = buffer.rewards[:, 0], buffer.episode_starts[:, 0], buffer.values[:, 0]
     with th.no_grad():
@@ -88,7 +83,7 @@ def test_discounted_return_target_is_thesis_r_gamma():
 
 
 def test_lambda_return_target_is_sb3s():
-    model = _collected(VanillaPG("MlpPolicy", "CartPole-v1", n_steps=32, gae_lambda=0.5, value_target="lambda_return", seed=0))
+    model = collect_one_rollout(VanillaPG("MlpPolicy", "CartPole-v1", n_steps=32, gae_lambda=0.5, value_target="lambda_return", seed=0))
     buffer = model.rollout_buffer
     np.testing.assert_allclose(buffer.returns, buffer.advantages + buffer.values)
 
