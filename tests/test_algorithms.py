@@ -75,6 +75,8 @@ def test_save_load_gives_identical_actions(algo, tmp_path):
         assert th.equal(p, q)
     assert loaded._n_updates == model._n_updates
     loaded.learn(64, reset_num_timesteps=False)  # and it trains on
+    without_env = algo.load(tmp_path / "model")
+    np.testing.assert_array_equal(without_env.predict(obs, deterministic=True)[0], actions)
 
 
 def _learning_curve(algo, **kwargs):

@@ -177,7 +177,9 @@ class PolicyGradientBase(OnPolicyAlgorithm):
             _init_setup_model=False,
             supported_action_spaces=None,
         )
-        if not isinstance(self.action_space, SUPPORTED_ACTION_SPACES):
+        # Without an env (``load(path)``) the spaces come later, from the saved model
+        action_space = getattr(self, "action_space", None)
+        if action_space is not None and not isinstance(action_space, SUPPORTED_ACTION_SPACES):
             names = ", ".join(s.__name__ for s in SUPPORTED_ACTION_SPACES)
             raise TypeError(f"{type(self).__name__} supports action spaces {names}; got {self.action_space}")
 
