@@ -131,12 +131,10 @@ class VanillaPG(PolicyGradientBase):
         """One optimizer step along the policy gradient (Algorithm 1 line 9, Algorithm 2 line 12)."""
         update_learning_rate(self.policy.optimizer, step_size)
         self.policy.optimizer.zero_grad()
-        offset = 0
-        for param in batch.params:
-            n = param.numel()
-            # The optimizer minimises: its gradient is that of the loss -mean(A log pi)
-            param.grad = -batch.gradient[offset : offset + n].view_as(param).clone()
-            offset += n
+        # The optimizer minimises: its gradient is that of the loss -mean(A log pi)
+        pieces = th.split(-batch.gradient, [p.numel() for p in batch.params])
+        for param, piece in zip(batch.params, pieces, strict=True):
+            param.grad = piece.view_as(param).clone()
         if self.max_grad_norm is not None:
             th.nn.utils.clip_grad_norm_(batch.params, self.max_grad_norm)
         self.policy.optimizer.step()

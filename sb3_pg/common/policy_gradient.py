@@ -10,12 +10,12 @@ a subclass supplies only :meth:`PolicyGradientBase._policy_step`.
 import math
 from abc import abstractmethod
 from dataclasses import dataclass
-from typing import Any, ClassVar, TypeVar
+from typing import Any, ClassVar
 
 import numpy as np
 import torch as th
 from gymnasium import spaces
-from stable_baselines3.common.buffers import DictRolloutBuffer, RolloutBuffer
+from stable_baselines3.common.buffers import RolloutBuffer
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
 from stable_baselines3.common.policies import ActorCriticCnnPolicy, ActorCriticPolicy, BasePolicy, MultiInputActorCriticPolicy
@@ -30,8 +30,6 @@ from sb3_pg.common.policy_parts import actor_parameters, critic_parameters, dist
 from sb3_pg.common.validation import check_positive_int, check_unit_interval
 from sb3_pg.common.schedules import StepSizeSchedule, validate_step_size
 from sb3_pg.common.value_fitting import VALUE_FITTERS, fit_full_batch_lbfgs, fit_minibatch_adam, value_loss
-
-SelfPolicyGradientBase = TypeVar("SelfPolicyGradientBase", bound="PolicyGradientBase")
 
 SUPPORTED_ACTION_SPACES = (spaces.Box, spaces.Discrete, spaces.MultiDiscrete, spaces.MultiBinary)
 
@@ -436,24 +434,6 @@ class PolicyGradientBase(OnPolicyAlgorithm):
         self.logger.record("train/skipped_policy_steps", self.n_skipped_policy_steps)
         self.logger.record("train/skipped_value_fits", self.n_skipped_value_fits)
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
-
-    def learn(
-        self: SelfPolicyGradientBase,
-        total_timesteps: int,
-        callback: Any = None,
-        log_interval: int = 1,
-        tb_log_name: str = "PolicyGradient",
-        reset_num_timesteps: bool = True,
-        progress_bar: bool = False,
-    ) -> SelfPolicyGradientBase:
-        return super().learn(
-            total_timesteps=total_timesteps,
-            callback=callback,
-            log_interval=log_interval,
-            tb_log_name=tb_log_name,
-            reset_num_timesteps=reset_num_timesteps,
-            progress_bar=progress_bar,
-        )
 
 
 def _index_obs(obs: np.ndarray | dict[str, np.ndarray], idx: int) -> np.ndarray | dict[str, np.ndarray]:
