@@ -1,0 +1,184 @@
+"""
+The ``sb3-pg`` command (also ``python -m sb3_pg``): rl_zoo3's commands with our algorithms
+registered, every rl_zoo3 flag passed through.
+
+    sb3-pg                          train the embedded default (thesis Table 4.2, TRPO on CartPole-v0)
+    sb3-pg train --algo sb3pg_trpo --env CartPole-v1 -P
+    sb3-pg train --experiment table4.2-cartpole --seed 3
+    sb3-pg enjoy --algo sb3pg_trpo --env CartPole-v0 -f logs
+    sb3-pg train --algo sb3pg_trpo --env CartPole-v1 -optimize --storage logs/study.log --study-name s
+    sb3-pg plot_train --algo sb3pg_trpo --env CartPole-v0 -f logs
+    sb3-pg experiments              list the thesis experiments by name
+
+Bad input (unknown algorithm, env or experiment, a misspelt hyperparameter, a missing config)
+prints one line naming the problem and exits with status 2, before anything is written.
+"""
+
+import argparse
+import runpy
+import sys
+from collections.abc import Callable
+
+from sb3_pg.zoo import register
+from sb3_pg.zoo.config import EXPERIMENTS, UsageError, closest, experiment
+
+# What a bare `sb3-pg` trains: the thesis's Table 4.2 TRPO on CartPole-v0, in about a minute
+DEFAULT_TRAIN_ARGS = ["--experiment", "table4.2-cartpole", "--seed", "0", "--num-threads", "1", "-P"]
+
+
+def _pre_parser() -> argparse.ArgumentParser:
+    # Only the options checked here; everything else goes to rl_zoo3 untouched
+    parser = argparse.ArgumentParser(add_help=False, allow_abbrev=False)
+    parser.add_argument("--algo")
+    parser.add_argument("--env")
+    parser.add_argument("-conf", "--conf-file")
+    parser.add_argument("--gym-packages", nargs="+", default=[])
+    parser.add_argument("--experiment")
+    return parser
+
+
+def _check_algo(algo: str | None) -> None:
+    from rl_zoo3.utils import ALGOS
+
+    if algo is not None and algo not in ALGOS:
+        raise UsageError(f"unknown algorithm {algo!r}{closest(algo, list(ALGOS))}; ours are sb3pg_vpg, sb3pg_npg, sb3pg_trpo")
+
+
+def _check_env(env_id: str, gym_packages: list[str]) -> None:
+    import importlib
+
+    import gymnasium as gym
+    import rl_zoo3.import_envs  # noqa: F401  (registers rl-zoo's own envs)
+
+    for module in gym_packages:
+        importlib.import_module(module)
+    if env_id not in gym.envs.registry:
+        raise UsageError(f"unknown environment {env_id!r}{closest(env_id, list(gym.envs.registry))}")
+
+
+def _train_argv(argv: list[str]) -> list[str]:
+    """:return: rl_zoo3 train's argv, with ``--experiment`` expanded and algo, env and config checked"""
+    known, rest = _pre_parser().parse_known_args(argv)
+    if known.experiment is not None:
+        chosen = experiment(known.experiment)
+        for flag, given, wanted in (("--algo", known.algo, chosen.algo), ("--env", known.env, chosen.env)):
+            if given is not None and given != wanted:
+                raise UsageError(f"experiment {known.experiment!r} runs {flag} {wanted}, not {given}")
+        known.algo, known.env = chosen.algo, chosen.env
+        known.conf_file = known.conf_file or str(chosen.path)
+    _check_algo(known.algo)
+    _check_env(known.env or "CartPole-v1", known.gym_packages)
+    conf = known.conf_file
+    if conf is not None and conf.endswith((".yml", ".yaml", ".py")):
+        from pathlib import Path
+
+        if not Path(conf).is_file():
+            raise UsageError(f"config file {conf!r} not found")
+    rebuilt = list(rest)
+    for flag, value in (("--algo", known.algo), ("--env", known.env), ("-conf", conf)):
+        if value is not None:
+            rebuilt += [flag, value]
+    if known.gym_packages:
+        rebuilt += ["--gym-packages", *known.gym_packages]
+    return rebuilt
+
+
+def train(argv: list[str]) -> None:
+    """rl_zoo3's ``train`` with our experiment manager (default YAMLs, checked hyperparameters)."""
+    import rl_zoo3.train
+
+    from sb3_pg.zoo.experiment_manager import SB3PGExperimentManager
+
+    zoo_argv = _train_argv(argv)
+    rl_zoo3.train.ExperimentManager = SB3PGExperimentManager
+    _run_with_argv("train", zoo_argv, rl_zoo3.train.train)
+
+
+def enjoy(argv: list[str]) -> None:
+    """rl_zoo3's ``enjoy``: load a trained agent from the log folder and run it."""
+    from rl_zoo3.enjoy import enjoy as zoo_enjoy
+
+    known, _ = _pre_parser().parse_known_args(argv)
+    _check_algo(known.algo)
+    try:
+        _run_with_argv("enjoy", argv, zoo_enjoy)
+    except (ValueError, AssertionError) as error:  # rl_zoo3's "no trained agent found" and alike
+        raise UsageError(str(error) or type(error).__name__) from error
+
+
+def _module_command(module: str) -> Callable[[list[str]], None]:
+    def command(argv: list[str]) -> None:
+        known, _ = _pre_parser().parse_known_args(argv)
+        _check_algo(known.algo)
+        _run_with_argv(module, argv, lambda: runpy.run_module(module, run_name="__main__"))
+
+    return command
+
+
+def _plot_command(name: str) -> Callable[[list[str]], None]:
+    def command(argv: list[str]) -> None:
+        from rl_zoo3 import plots
+
+        _run_with_argv(name, argv, getattr(plots, name))
+
+    return command
+
+
+def list_experiments(argv: list[str]) -> None:
+    """Print the thesis experiments: name, algorithm, env, source and the grid the thesis varies."""
+    print(f"{'experiment':<24} {'algo':<11} {'env':<26} source")
+    for name, exp in EXPERIMENTS.items():
+        grid = f"  [vary: {exp.grid}]" if exp.grid else ""
+        print(f"{name:<24} {exp.algo:<11} {exp.env:<26} {exp.source}{grid}")
+    print("\nrun one with: sb3-pg train --experiment NAME [--seed K] [-params key:value ...]")
+
+
+def _run_with_argv(name: str, argv: list[str], function: Callable[[], object]) -> None:
+    # rl_zoo3's commands read sys.argv themselves
+    saved = sys.argv
+    sys.argv = [f"sb3-pg {name}", *argv]
+    try:
+        function()
+    finally:
+        sys.argv = saved
+
+
+COMMANDS: dict[str, Callable[[list[str]], None]] = {
+    "train": train,
+    "enjoy": enjoy,
+    "record_video": _module_command("rl_zoo3.record_video"),
+    "record_training": _module_command("rl_zoo3.record_training"),
+    "plot_train": _plot_command("plot_train"),
+    "plot_from_file": _plot_command("plot_from_file"),
+    "all_plots": _plot_command("all_plots"),
+    "experiments": list_experiments,
+}
+
+
+def main(argv: list[str] | None = None) -> None:
+    """
+    Entry point of ``sb3-pg`` and ``python -m sb3_pg``.
+
+    :param argv: command and its arguments (default: ``sys.argv[1:]``); no command, or one that
+        starts with ``-``, trains the embedded default with those arguments on top
+    """
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] in ("-h", "--help"):
+        print(__doc__.strip())
+        print("\ncommands:", ", ".join(COMMANDS), "(each takes rl_zoo3's flags; `sb3-pg train -h` lists them)")
+        return
+    if not argv or argv[0].startswith("-"):
+        argv = ["train", *DEFAULT_TRAIN_ARGS, *argv]
+    command, arguments = argv[0], argv[1:]
+    try:
+        if command not in COMMANDS:
+            raise UsageError(f"unknown command {command!r}{closest(command, list(COMMANDS))}; one of {', '.join(COMMANDS)}")
+        register()
+        COMMANDS[command](arguments)
+    except UsageError as error:
+        print(f"sb3-pg: error: {error}", file=sys.stderr)
+        sys.exit(2)
+
+
+if __name__ == "__main__":
+    main()

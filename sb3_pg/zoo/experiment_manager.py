@@ -1,0 +1,60 @@
+"""rl_zoo3's ExperimentManager, with our default YAMLs and bad input turned into a clean UsageError."""
+
+import shutil
+from pathlib import Path
+from typing import Any
+
+from rl_zoo3.exp_manager import ExperimentManager
+from rl_zoo3.utils import ALGOS
+
+from sb3_pg.zoo import ZOO_ALGOS
+from sb3_pg.zoo.config import UsageError, check_hyperparameters, default_config
+
+
+class SB3PGExperimentManager(ExperimentManager):
+    """
+    rl_zoo3's experiment manager with three differences:
+
+    - our algorithms read ``zoo_hyperparams/<algo>.yml`` when no ``-conf`` is given (rl_zoo3
+      would look inside its own package);
+    - every hyperparameter key, from the YAML, ``-params`` or an Optuna trial, is checked against
+      the algorithm's arguments before anything is built;
+    - a ``ValueError`` or ``TypeError`` while setting up (a bad value, a wrong type) removes the
+      run folder it had started and becomes a :class:`UsageError`.
+    """
+
+    def __init__(self, args, algo: str, env_id: str, *positional, config: str | None = None, **kwargs):
+        if config is None and algo in ZOO_ALGOS:
+            config = str(default_config(algo))
+        super().__init__(args, algo, env_id, *positional, config=config, **kwargs)
+
+    def read_hyperparameters(self) -> tuple[dict[str, Any], dict[str, Any]]:
+        try:
+            hyperparams, saved_hyperparams = super().read_hyperparameters()
+        except ValueError as error:  # no entry for this env in the YAML
+            raise UsageError(str(error)) from error
+        for key in hyperparams:
+            source = "-params" if key in (self.custom_hyperparams or {}) else self.config
+            check_hyperparameters({key: None}, self.algo, ALGOS[self.algo], where=source)
+        return hyperparams, saved_hyperparams
+
+    def setup_experiment(self):
+        created = _first_missing(Path(self.save_path))
+        try:
+            return super().setup_experiment()
+        except (ValueError, TypeError, UsageError) as error:
+            if created is not None and created.exists():
+                shutil.rmtree(created)
+            if isinstance(error, UsageError):
+                raise
+            raise UsageError(f"{self.algo} on {self.env_name.gym_id}: {error}") from error
+
+
+def _first_missing(path: Path) -> Path | None:
+    """:return: the outermost folder of ``path`` that does not exist yet (what a run would create)"""
+    missing = None
+    for folder in [path, *path.parents]:
+        if folder.exists():
+            break
+        missing = folder
+    return missing

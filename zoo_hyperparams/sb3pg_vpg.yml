@@ -1,0 +1,74 @@
+# VanillaPG (sb3-pg), rl-zoo format: `sb3-pg train --algo sb3pg_vpg --env ENV`.
+# Thesis entries say which table or figure they reproduce; entries marked "ours" are not the
+# thesis's. Value-by-value sources: docs/hyperparameters.md. Other thesis configurations on these
+# envs are in thesis/*.yml (`sb3-pg experiments` lists them by name).
+
+# ours: any env without an entry
+default:
+  n_timesteps: !!float 1e5
+  policy: 'MlpPolicy'
+
+# Fig. 2.6 (experiment fig2.6-cartpole-adam): Algorithm 2, Mlp:64-64:elu, Adam lr 1e-2,
+# 8 envs x 250 = 2000 steps, 100 iterations, gamma 0.99; the thesis varies gae_lambda in 0.96..0.99
+CartPole-v0:
+  n_envs: 8
+  n_timesteps: 200000
+  policy: 'MlpPolicy'
+  n_steps: 250
+  gamma: 0.99
+  gae_lambda: 0.97
+  learning_rate: 0.01
+  policy_kwargs: "dict(net_arch=dict(pi=[64, 64], vf=[64, 64]), activation_fn=nn.ELU)"
+
+# Algorithm 1, Fig. 2.3 (experiment alg1-mountaincar): Linear policy (baseline 20 tanh units),
+# 20 whole episodes per batch, gamma 1 (A_t = R_t - b(s_t)), plain SGD with alpha_k = 1/k,
+# 200 iterations. n_envs 10 is ours; n_timesteps only caps the run (the callback counts iterations).
+MountainCarContinuous-v0:
+  n_envs: 10
+  n_timesteps: !!float 6e6
+  policy: 'MlpPolicy'
+  batch_episodes: 20
+  gamma: 1.0
+  gae_lambda: 1.0
+  learning_rate: 1.0
+  step_schedule: harmonic
+  schedule_delta: 1
+  policy_kwargs: "dict(net_arch=dict(pi=[], vf=[20]), activation_fn=nn.Tanh, optimizer_class=th.optim.SGD)"
+  callback:
+    - sb3_pg.common.callbacks.StopTrainingOnIterations:
+        max_iterations: 200
+
+# ours
+CartPole-v1:
+  n_envs: 8
+  n_timesteps: !!float 3e5
+  policy: 'MlpPolicy'
+  n_steps: 256
+  gamma: 0.99
+  gae_lambda: 0.97
+  learning_rate: 0.01
+  policy_kwargs: "dict(net_arch=dict(pi=[64, 64], vf=[64, 64]), activation_fn=nn.ELU)"
+
+# ours
+Acrobot-v1:
+  n_envs: 8
+  n_timesteps: !!float 3e5
+  policy: 'MlpPolicy'
+  n_steps: 256
+  gamma: 0.99
+  gae_lambda: 0.97
+  learning_rate: 0.003
+  normalize_advantage: true
+  policy_kwargs: "dict(net_arch=dict(pi=[64, 64], vf=[64, 64]), activation_fn=nn.Tanh)"
+
+# ours
+Pendulum-v1:
+  n_envs: 8
+  n_timesteps: !!float 1e6
+  policy: 'MlpPolicy'
+  n_steps: 256
+  gamma: 0.95
+  gae_lambda: 0.95
+  learning_rate: 0.001
+  normalize_advantage: true
+  policy_kwargs: "dict(net_arch=dict(pi=[64, 64], vf=[64, 64]), activation_fn=nn.Tanh)"

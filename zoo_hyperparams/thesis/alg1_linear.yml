@@ -1,0 +1,18 @@
+# Algorithm 1, Fig. 2.2 (experiment alg1-cartpole-linear), VanillaPG on CartPole-v0: the Linear policy (baseline: 20 tanh units),
+# 20 whole episodes per batch, gamma 1, plain SGD with alpha_k = 1 / (floor(k / delta) + 1),
+# 200 iterations. The thesis plots several delta ("SGD delta") without their values:
+# pick one with `-params schedule_delta:N`. n_envs 10 is ours.
+CartPole-v0:
+  n_envs: 10
+  n_timesteps: !!float 1e6
+  policy: 'MlpPolicy'
+  batch_episodes: 20
+  gamma: 1.0
+  gae_lambda: 1.0
+  learning_rate: 1.0
+  step_schedule: harmonic
+  schedule_delta: 1
+  policy_kwargs: "dict(net_arch=dict(pi=[], vf=[20]), activation_fn=nn.Tanh, optimizer_class=th.optim.SGD)"
+  callback:
+    - sb3_pg.common.callbacks.StopTrainingOnIterations:
+        max_iterations: 200
