@@ -1,0 +1,206 @@
+"""The sb3-pg command over rl_zoo3: real tiny trainings, enjoy, tuning, YAML entries, bad input."""
+
+import os
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import optuna
+import pytest
+import yaml
+
+from sb3_pg import NPG, TRPO, VanillaPG
+from sb3_pg.zoo import ZOO_ALGOS, register
+from sb3_pg.zoo.cli import main
+from sb3_pg.zoo.config import EXPERIMENTS, hyperparams_dir
+from sb3_pg.zoo.samplers import convert_params, sample_npg_params, sample_trpo_params, sample_vpg_params
+
+REPO = Path(__file__).resolve().parent.parent
+ENV = {**os.environ, "OMP_NUM_THREADS": "1", "MPLBACKEND": "Agg"}
+
+
+def sb3_pg(*args: str, cwd: Path) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "sb3_pg", *args], cwd=cwd, env=ENV, capture_output=True, text=True,
+                          timeout=300)
+
+
+@pytest.mark.parametrize("algo", list(ZOO_ALGOS))
+def test_train_then_enjoy_through_the_command(tmp_path, algo):
+    trained = sb3_pg("train", "--algo", algo, "--env", "CartPole-v1", "-n", "512", "--seed", "3", "-f", "logs",
+                     "--eval-freq", "256", "--eval-episodes", "2", "--num-threads", "1",
+                     "-params", "n_envs:2", "n_steps:128", cwd=tmp_path)
+    assert trained.returncode == 0, trained.stderr[-2000:]
+    run = tmp_path / "logs" / algo / "CartPole-v1_1"
+    model = ZOO_ALGOS[algo].load(run / "CartPole-v1.zip")
+    assert type(model) is ZOO_ALGOS[algo] and model.num_timesteps == 512
+    assert model.n_steps == 128 and model.n_envs == 2
+    # rl-zoo's own bookkeeping: config, monitor files, evaluations
+    saved = yaml.load((run / "CartPole-v1" / "config.yml").read_text(), Loader=yaml.UnsafeLoader)
+    assert dict(saved)["n_steps"] == 128
+    assert (run / "evaluations.npz").is_file() and list(run.glob("*.monitor.csv"))
+
+    played = sb3_pg("enjoy", "--algo", algo, "--env", "CartPole-v1", "-f", "logs", "-n", "300", "--no-render",
+                    "--num-threads", "1", cwd=tmp_path)
+    assert played.returncode == 0, played.stderr[-2000:]
+    assert "Mean reward" in played.stdout
+
+
+def test_default_command_trains_where_enjoy_finds_it(tmp_path):
+    # The README's main job with a shorter budget: thesis Table 4.2, TRPO on CartPole-v0
+    trained = sb3_pg("-n", "4000", "-f", "logs", "--eval-freq", "-1", cwd=tmp_path)
+    assert trained.returncode == 0, trained.stderr[-2000:]
+    model = TRPO.load(tmp_path / "logs" / "sb3pg_trpo" / "CartPole-v0_1" / "CartPole-v0.zip")
+    assert model.target_kl == 0.001 and model.n_envs == 8 and model.n_steps == 250
+    assert model.policy.mlp_extractor.policy_net[0].out_features == 32
+    played = sb3_pg("enjoy", "--algo", "sb3pg_trpo", "--env", "CartPole-v0", "-f", "logs", "-n", "200", "--no-render",
+                    cwd=tmp_path)
+    assert played.returncode == 0, played.stderr[-2000:]
+
+
+def test_two_workers_share_one_optuna_storage(tmp_path):
+    storage = tmp_path / "study.log"
+    args = ["train", "--algo", "sb3pg_trpo", "--env", "CartPole-v1", "-f", "logs", "-optimize", "--storage", str(storage),
+            "--study-name", "shared", "--n-trials", "1", "--max-total-trials", "2", "-n", "512", "--n-evaluations", "1",
+            "--eval-episodes", "2", "--sampler", "random", "--pruner", "none", "--no-optim-plots", "--num-threads", "1",
+            "-params", "n_envs:1"]
+    workers = [subprocess.Popen([sys.executable, "-m", "sb3_pg", *args], cwd=tmp_path, env=ENV,
+                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True) for _ in range(2)]
+    outputs = [worker.communicate(timeout=300)[0] for worker in workers]
+    assert [worker.returncode for worker in workers] == [0, 0], outputs[0][-2000:] + outputs[1][-2000:]
+    study = optuna.load_study(study_name="shared", storage=optuna.storages.JournalStorage(
+        optuna.storages.journal.JournalFileBackend(str(storage))))
+    complete = [trial for trial in study.trials if trial.state == optuna.trial.TrialState.COMPLETE]
+    assert len(complete) == 2
+    assert complete[0].params != complete[1].params  # each worker sampled its own trial
+
+    # A stored trial reloads as hyperparameters (rl-zoo's --trial-id path goes through our converter)
+    reloaded = sb3_pg("train", "--algo", "sb3pg_trpo", "--env", "CartPole-v1", "-f", "again", "--storage", str(storage),
+                      "--study-name", "shared", "--trial-id", str(complete[1].number), "-n", "64", "--eval-freq", "-1",
+                      "-params", "n_envs:1", cwd=tmp_path)
+    assert reloaded.returncode == 0, reloaded.stderr[-2000:]
+    model = TRPO.load(tmp_path / "again" / "sb3pg_trpo" / "CartPole-v1_1" / "CartPole-v1.zip")
+    assert model.target_kl == pytest.approx(complete[1].params["target_kl"])
+    assert model.n_steps == 2 ** complete[1].params["n_steps_pow"]
+
+
+@pytest.mark.parametrize("sampler, algo_class", [(sample_vpg_params, VanillaPG), (sample_npg_params, NPG),
+                                                 (sample_trpo_params, TRPO)])
+def test_sampler_and_converter_agree_and_build_a_model(sampler, algo_class):
+    study = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=0))
+    trial = study.ask()
+    sampled = sampler(trial, 1, 1, {})
+    assert convert_params(trial.params) == sampled
+    model = algo_class("MlpPolicy", "CartPole-v1", **{**sampled, "n_steps": 32})
+    model.learn(32)
+    assert model.num_timesteps == 32
+
+
+def yaml_entries():
+    register()
+    entries = []
+    files = {EXPERIMENTS[name].config: EXPERIMENTS[name].algo for name in EXPERIMENTS}
+    files.update({f"{algo}.yml": algo for algo in ZOO_ALGOS})
+    for config, algo in sorted(files.items()):
+        for env_id, hyperparams in yaml.safe_load((hyperparams_dir() / config).read_text()).items():
+            if env_id != "default":
+                entries.append(pytest.param(algo, config, env_id, hyperparams, id=f"{config}:{env_id}"))
+    return entries
+
+
+def test_every_shipped_yaml_is_named_by_an_experiment_or_an_algorithm():
+    shipped = {str(path.relative_to(hyperparams_dir())) for path in hyperparams_dir().rglob("*.yml")}
+    named = {exp.config for exp in EXPERIMENTS.values()} | {f"{algo}.yml" for algo in ZOO_ALGOS}
+    assert shipped == named
+    for name, exp in EXPERIMENTS.items():
+        assert exp.env in yaml.safe_load(exp.path.read_text()), name
+
+
+@pytest.mark.parametrize("algo, config, env_id, hyperparams", yaml_entries())
+def test_every_yaml_entry_builds_and_runs(tmp_path, monkeypatch, algo, config, env_id, hyperparams):
+    monkeypatch.chdir(tmp_path)
+    n_envs = hyperparams.get("n_envs", 1)
+    # A few steps, not a training: one short rollout (one episode per batch in episode mode)
+    short = ["batch_episodes:1"] if "batch_episodes" in hyperparams else ["n_steps:8"]
+    main(["train", "--algo", algo, "--env", env_id, "-conf", str(hyperparams_dir() / config), "-n", str(8 * n_envs),
+          "-f", "logs", "--eval-freq", "-1", "--seed", "0", "--num-threads", "1", "--verbose", "0", "-params", *short])
+    model = ZOO_ALGOS[algo].load(tmp_path / "logs" / algo / f"{env_id}_1" / f"{env_id}.zip")
+    assert model.num_timesteps >= 8 * n_envs and model.n_envs == n_envs
+    for key in ("gamma", "gae_lambda", "target_kl"):
+        if key in hyperparams:
+            assert getattr(model, key) == hyperparams[key]
+
+
+def run_main(capsys, *args):
+    with pytest.raises(SystemExit) as raised:
+        main(list(args))
+    err = capsys.readouterr().err
+    return raised.value.code, err
+
+
+@pytest.mark.parametrize("args, message", [
+    (["train", "--algo", "sb3pg_trop", "--env", "CartPole-v1"], "unknown algorithm 'sb3pg_trop' (did you mean 'sb3pg_trpo'?)"),
+    (["train", "--algo", "sb3pg_trpo", "--env", "CartPol-v1"], "unknown environment 'CartPol-v1' (did you mean 'CartPole-v1'?)"),
+    (["train", "--algo", "sb3pg_trpo", "--env", "CartPole-v1", "-params", "target_kll:0.1"],
+     "'target_kll' is not a hyperparameter of sb3pg_trpo (did you mean 'target_kl'?)"),
+    (["train", "--algo", "sb3pg_trpo", "--env", "CartPole-v1", "-conf", "missing.yml"], "config file 'missing.yml' not found"),
+    (["train", "--experiment", "table4.2-cartpol"], "unknown experiment 'table4.2-cartpol' (did you mean 'table4.2-cartpole'?)"),
+    (["train", "--experiment", "table4.2-cartpole", "--env", "CartPole-v1"], "runs --env CartPole-v0, not CartPole-v1"),
+    (["trian"], "unknown command 'trian' (did you mean 'train'?)"),
+    (["enjoy", "--algo", "sb3pg_npgg", "--env", "CartPole-v1"], "did you mean 'sb3pg_npg'?"),
+    (["enjoy", "--algo", "sb3pg_npg", "--env", "CartPole-v1", "-f", "nowhere"], "folder was not found"),
+])
+def test_bad_input_is_one_line_exit_2_and_writes_nothing(tmp_path, monkeypatch, capsys, args, message):
+    monkeypatch.chdir(tmp_path)
+    code, err = run_main(capsys, *args, *(["-f", "logs"] if args[0] == "train" else []))
+    assert code == 2
+    assert err.count("\n") == 1 and err.startswith("sb3-pg: error: ") and message in err, err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_misspelt_key_in_a_yaml_file_and_missing_entry(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    config = tmp_path / "mine.yml"
+    config.write_text("CartPole-v1:\n  n_timesteps: 1000\n  policy: MlpPolicy\n  n_critic_update: 5\n")
+    code, err = run_main(capsys, "train", "--algo", "sb3pg_vpg", "--env", "CartPole-v1", "-conf", str(config), "-f", "logs")
+    assert code == 2 and f"{config}: 'n_critic_update' is not a hyperparameter of sb3pg_vpg (did you mean 'n_critic_updates'?)" in err
+    code, err = run_main(capsys, "train", "--algo", "sb3pg_vpg", "--env", "CartPole-v0", "-conf", str(config), "-f", "logs")
+    assert code == 2 and "Hyperparameters not found for sb3pg_vpg-CartPole-v0" in err and err.count("\n") == 1
+    assert sorted(path.name for path in tmp_path.iterdir()) == ["mine.yml"]
+
+
+def test_bad_value_removes_the_run_folder_it_started(tmp_path, monkeypatch, capsys):
+    # The value passes the key check and fails in the constructor, after rl-zoo made the run folder
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "logs").mkdir()
+    code, err = run_main(capsys, "train", "--algo", "sb3pg_trpo", "--env", "CartPole-v1", "-f", "logs",
+                         "-params", "target_kl:-1", "n_envs:1")
+    assert code == 2 and "target_kl must be a finite number > 0, got -1" in err and err.count("\n") == 1
+    assert list((tmp_path / "logs").iterdir()) == []
+
+
+def test_no_traceback_from_the_real_command(tmp_path):
+    result = sb3_pg("train", "--algo", "sb3pg_trpo", "--env", "CartPole-v9", cwd=tmp_path)
+    assert result.returncode == 2
+    assert result.stderr.startswith("sb3-pg: error: unknown environment 'CartPole-v9' (did you mean 'CartPole-v")
+    assert result.stderr.count("\n") == 1
+
+
+def test_contrib_trpo_keeps_its_rl_zoo_name(tmp_path, monkeypatch):
+    from sb3_contrib import TRPO as ContribTRPO
+
+    monkeypatch.chdir(tmp_path)
+    main(["train", "--algo", "trpo", "--env", "CartPole-v1", "-n", "256", "-f", "logs", "--eval-freq", "-1",
+          "--verbose", "0", "-params", "n_envs:1", "n_steps:256"])
+    assert type(ContribTRPO.load(tmp_path / "logs" / "trpo" / "CartPole-v1_1" / "CartPole-v1.zip")) is ContribTRPO
+
+
+def test_wheel_ships_the_yamls(tmp_path):
+    built = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(tmp_path), str(REPO)],
+                           capture_output=True, text=True, timeout=300)
+    assert built.returncode == 0, built.stderr[-2000:]
+    (wheel,) = tmp_path.glob("sb3_pg-*.whl")
+    names = set(zipfile.ZipFile(wheel).namelist())
+    shipped = {f"sb3_pg/zoo_hyperparams/{path.relative_to(hyperparams_dir())}" for path in hyperparams_dir().rglob("*.yml")}
+    assert shipped and shipped <= names
+    assert "sb3_pg/zoo/cli.py" in names
