@@ -9,6 +9,7 @@ registered, every rl_zoo3 flag passed through.
     sb3-pg train --algo sb3pg_trpo --env CartPole-v1 -optimize --storage logs/study.log --study-name s
     sb3-pg plot_train --algo sb3pg_trpo --env CartPole-v0 -f logs
     sb3-pg experiments              list the thesis experiments by name
+    sb3-pg benchmark --runs table4.2-cartpole fig2.6-cartpole-adam --seeds 0 1 2 --n-jobs 2 --out bench
 
 Bad input (unknown algorithm, env or experiment, a misspelt hyperparameter, a missing config)
 prints one line naming the problem and exits with status 2, before anything is written.
@@ -34,6 +35,7 @@ def _pre_parser() -> argparse.ArgumentParser:
     parser.add_argument("-conf", "--conf-file")
     parser.add_argument("--gym-packages", nargs="+", default=[])
     parser.add_argument("--experiment")
+    parser.add_argument("--progress-csv", action="store_true")
     return parser
 
 
@@ -56,8 +58,11 @@ def _check_env(env_id: str, gym_packages: list[str]) -> None:
         raise UsageError(f"unknown environment {env_id!r}{closest(env_id, list(gym.envs.registry))}")
 
 
-def _train_argv(argv: list[str]) -> list[str]:
-    """:return: rl_zoo3 train's argv, with ``--experiment`` expanded and algo, env and config checked"""
+def _train_argv(argv: list[str]) -> tuple[list[str], bool]:
+    """
+    :return: rl_zoo3 train's argv, with ``--experiment`` expanded and algo, env and config
+        checked; and whether ``--progress-csv`` was given (ours, not rl_zoo3's)
+    """
     known, rest = _pre_parser().parse_known_args(argv)
     if known.experiment is not None:
         chosen = experiment(known.experiment)
@@ -80,17 +85,22 @@ def _train_argv(argv: list[str]) -> list[str]:
             rebuilt += [flag, value]
     if known.gym_packages:
         rebuilt += ["--gym-packages", *known.gym_packages]
-    return rebuilt
+    return rebuilt, known.progress_csv
 
 
 def train(argv: list[str]) -> None:
-    """rl_zoo3's ``train`` with our experiment manager (default YAMLs, checked hyperparameters)."""
+    """
+    rl_zoo3's ``train`` with our experiment manager (default YAMLs, checked hyperparameters),
+    plus ``--experiment NAME`` (a thesis experiment) and ``--progress-csv`` (log to progress.csv).
+    """
+    import functools
+
     import rl_zoo3.train
 
     from sb3_pg.zoo.experiment_manager import SB3PGExperimentManager
 
-    zoo_argv = _train_argv(argv)
-    rl_zoo3.train.ExperimentManager = SB3PGExperimentManager
+    zoo_argv, progress_csv = _train_argv(argv)
+    rl_zoo3.train.ExperimentManager = functools.partial(SB3PGExperimentManager, progress_csv=progress_csv)
     _run_with_argv("train", zoo_argv, rl_zoo3.train.train)
 
 
@@ -152,6 +162,7 @@ COMMANDS: dict[str, Callable[[list[str]], None]] = {
     "plot_from_file": _plot_command("plot_from_file"),
     "all_plots": _plot_command("all_plots"),
     "experiments": list_experiments,
+    "benchmark": lambda argv: __import__("sb3_pg.zoo.benchmark", fromlist=["main"]).main(argv),
 }
 
 

@@ -6,6 +6,8 @@ from typing import Any
 
 from rl_zoo3.exp_manager import ExperimentManager
 from rl_zoo3.utils import ALGOS
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.logger import Logger, make_output_format
 
 from sb3_pg.zoo import ZOO_ALGOS
 from sb3_pg.zoo.config import UsageError, check_hyperparameters, default_config
@@ -21,12 +23,27 @@ class SB3PGExperimentManager(ExperimentManager):
       the algorithm's arguments before anything is built;
     - a ``ValueError`` or ``TypeError`` while setting up (a bad value, a wrong type) removes the
       run folder it had started and becomes a :class:`UsageError`.
+
+    With ``progress_csv``, every logged value (``train/...``, ``rollout/...``, ``time/...``) is
+    also written, once per iteration, to ``progress.csv`` in the run folder.
     """
 
-    def __init__(self, args, algo: str, env_id: str, *positional, config: str | None = None, **kwargs):
+    def __init__(self, args, algo: str, env_id: str, *positional, config: str | None = None,
+                 progress_csv: bool = False, **kwargs):
         if config is None and algo in ZOO_ALGOS:
             config = str(default_config(algo))
         super().__init__(args, algo, env_id, *positional, config=config, **kwargs)
+        self.progress_csv = progress_csv
+
+    def learn(self, model: BaseAlgorithm) -> None:
+        if self.progress_csv:
+            formats = [make_output_format("csv", self.save_path)]
+            if self.verbose >= 1:
+                formats.append(make_output_format("stdout", self.save_path))
+            if self.tensorboard_log is not None:
+                formats.append(make_output_format("tensorboard", self.tensorboard_log))
+            model.set_logger(Logger(self.save_path, formats))
+        super().learn(model)
 
     def read_hyperparameters(self) -> tuple[dict[str, Any], dict[str, Any]]:
         try:

@@ -1,0 +1,298 @@
+"""
+``sb3-pg benchmark``: algorithms x envs x seeds through the rl-zoo path, in parallel worker
+processes, resumable, with a summary table and learning-curve PNGs in the thesis's style.
+
+A run is a spec and a seed. A spec is a thesis experiment name (``table4.2-cartpole``) or
+``ALGO:ENV`` (``trpo:CartPole-v1``), optionally with a config (``@path.yml``, default: the
+algorithm's rl-zoo YAML) and hyperparameter overrides (``+gae_lambda=0.96``)::
+
+    sb3-pg benchmark --runs sb3pg_trpo:CartPole-v1@bench.yml trpo:CartPole-v1@bench_contrib.yml \\
+        --seeds 0 1 2 3 4 -n 100000 --n-jobs 2 --out docs/benchmarks/trpo_vs_contrib
+
+Each run trains with ``sb3-pg train ... --progress-csv`` in its own folder
+``<out>/runs/<label>/<env>/seed<k>/`` (rl-zoo's monitor CSVs, ``progress.csv`` with every
+``train/`` diagnostic per iteration, the model) and writes ``result.json`` (wall time, FPS) when it
+finishes; a run with a ``result.json`` is not re-run, an unfinished one is started again.
+``<out>/summary.md``, ``<out>/summary.csv`` and ``<out>/<env>_*.png`` are rewritten from all
+finished runs at the end (or alone with ``--summarize-only``).
+"""
+
+import argparse
+import csv
+import json
+import math
+import shutil
+import subprocess
+import sys
+import time
+import warnings
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from sb3_pg.zoo.config import EXPERIMENTS, UsageError
+
+# Solved thresholds: mean return over 100 consecutive episodes (the thesis's; else the env
+# spec's reward_threshold; else none)
+THESIS_THRESHOLDS = {"CartPole-v0": 195.0, "MountainCarContinuous-v0": 90.0, "LunarLanderContinuous-v3": 200.0,
+                     "BipedalWalker-v3": 300.0, "HalfCheetah-v5": 3000.0, "Ant-v5": 2500.0}
+DIAGNOSTICS = ["train/entropy", "train/explained_variance", "train/kl_divergence", "train/improvement_ratio"]
+
+
+def solved_threshold(env_id: str) -> float | None:
+    """:return: the return over 100 episodes that counts as solved, or ``None``"""
+    if env_id in THESIS_THRESHOLDS:
+        return THESIS_THRESHOLDS[env_id]
+    import gymnasium as gym
+
+    return gym.spec(env_id).reward_threshold
+
+
+@dataclass(frozen=True)
+class Spec:
+    """One configuration: what ``sb3-pg train`` gets for it, and its label in tables and plots."""
+
+    label: str
+    algo: str
+    env: str
+    train_args: tuple[str, ...]
+
+    @property
+    def folder(self) -> str:
+        return "".join(c if c.isalnum() or c in "-_.=" else "_" for c in self.label)
+
+
+def parse_spec(text: str) -> Spec:
+    """
+    :param text: ``NAME`` or ``ALGO:ENV``, then optionally ``@CONFIG`` and ``+key=value`` overrides
+    :raises UsageError: for a spec that is neither
+    """
+    head, *overrides = text.split("+")
+    head, _, config = head.partition("@")
+    if head in EXPERIMENTS:
+        exp = EXPERIMENTS[head]
+        algo, env, args = exp.algo, exp.env, ["--experiment", head]
+    elif ":" in head:
+        algo, env = head.split(":", 1)
+        args = ["--algo", algo, "--env", env]
+    else:
+        raise UsageError(f"run spec {text!r} is neither an experiment name nor ALGO:ENV")
+    if config:
+        args += ["-conf", config]
+    params = []
+    for override in overrides:
+        key, sep, value = override.partition("=")
+        if not sep:
+            raise UsageError(f"override {override!r} in {text!r} must be key=value")
+        params.append(f"{key}:{value}")
+    if params:
+        args += ["-params", *params]
+    return Spec(text, algo, env, tuple(args))
+
+
+def run_folder(out: Path, spec: Spec, seed: int) -> Path:
+    return out / "runs" / spec.folder / spec.env / f"seed{seed}"
+
+
+def run_one(out: Path, spec: Spec, seed: int, n_timesteps: int | None) -> dict:
+    """Train one (spec, seed) unless its result.json exists; :return: the result"""
+    folder = run_folder(out, spec, seed)
+    result_path = folder / "result.json"
+    if result_path.exists():
+        return json.loads(result_path.read_text())
+    if folder.exists():  # unfinished: start again
+        shutil.rmtree(folder)
+    folder.mkdir(parents=True)
+    command = [sys.executable, "-m", "sb3_pg", "train", *spec.train_args, "--seed", str(seed), "-f", str(folder / "zoo"),
+               "--eval-freq", "-1", "--num-threads", "1", "--progress-csv", "--verbose", "0"]
+    if n_timesteps is not None:
+        command += ["-n", str(n_timesteps)]
+    start = time.time()
+    with open(folder / "stdout.txt", "w") as log:
+        finished = subprocess.run(command, stdout=log, stderr=subprocess.STDOUT)
+    wall_time = time.time() - start
+    if finished.returncode != 0:
+        print(f"FAILED {spec.label} seed {seed}: see {folder / 'stdout.txt'}", flush=True)
+        return {}
+    rows = read_progress(progress_path(folder))
+    timesteps = int(rows["time/total_timesteps"][-1])
+    # FPS as SB3 logs it: timesteps over the time inside learn() (no start-up, no env creation)
+    result = dict(label=spec.label, algo=spec.algo, env=spec.env, seed=seed, timesteps=timesteps,
+                  iterations=len(rows["time/iterations"]), wall_time_s=wall_time, fps=float(rows["time/fps"][-1]),
+                  command=" ".join(command[1:]))
+    result_path.write_text(json.dumps(result, indent=1))
+    print(f"done {spec.label} seed {seed}: {timesteps} steps in {wall_time:.0f} s, "
+          f"AverageReturn {rows['rollout/ep_rew_mean'][-1]:.1f}", flush=True)
+    return result
+
+
+def progress_path(folder: Path) -> Path:
+    (path,) = folder.glob("zoo/*/*/progress.csv")
+    return path
+
+
+def read_progress(path: Path) -> dict[str, np.ndarray]:
+    """:return: each column of an SB3 progress.csv as floats (``nan`` where a row has no value)"""
+    with open(path) as f:
+        rows = list(csv.DictReader(f))
+    return {key: np.array([float(row[key]) if row.get(key) not in (None, "") else np.nan for row in rows])
+            for key in (rows[0] if rows else {})}
+
+
+def _mean_se(values: np.ndarray) -> tuple[float, float]:
+    values = values[~np.isnan(values)]
+    if len(values) == 0:
+        return math.nan, math.nan
+    se = values.std(ddof=1) / math.sqrt(len(values)) if len(values) > 1 else math.nan
+    return float(values.mean()), float(se)
+
+
+def collect(out: Path, specs: list[Spec], seeds: list[int]) -> dict[tuple[str, str], list[dict]]:
+    """:return: finished runs per (label, env), each with its progress columns under ``progress``"""
+    runs: dict[tuple[str, str], list[dict]] = {}
+    for spec in specs:
+        for seed in seeds:
+            result_path = run_folder(out, spec, seed) / "result.json"
+            if result_path.exists():
+                result = json.loads(result_path.read_text())
+                result["progress"] = read_progress(progress_path(result_path.parent))
+                runs.setdefault((spec.label, spec.env), []).append(result)
+    return runs
+
+
+def summarize(out: Path, runs: dict[tuple[str, str], list[dict]]) -> list[dict]:
+    """Write summary.md and summary.csv; :return: the summary rows"""
+    rows = []
+    for (label, env), results in runs.items():
+        threshold = solved_threshold(env)
+        finals, reached = [], []
+        for result in results:
+            average_return = result["progress"]["rollout/ep_rew_mean"]
+            finals.append(average_return[-1])
+            above = np.flatnonzero(average_return > threshold) if threshold is not None else []
+            reached.append(result["progress"]["time/total_timesteps"][above[0]] if len(above) else math.nan)
+        final_mean, final_se = _mean_se(np.array(finals))
+        solved = [not math.isnan(r) for r in reached]
+        rows.append(dict(
+            label=label, env=env, seeds=len(results), final_return_mean=final_mean, final_return_se=final_se,
+            threshold=threshold, solved_fraction=float(np.mean(solved)) if threshold is not None else math.nan,
+            timesteps_to_solve_mean=float(np.mean([r for r in reached if not math.isnan(r)])) if any(solved) else math.nan,
+            timesteps=int(np.mean([r["timesteps"] for r in results])),
+            wall_time_s=float(np.mean([r["wall_time_s"] for r in results])), fps=float(np.mean([r["fps"] for r in results])),
+            per_seed=" ".join(f"{v:.0f}" for v in finals),
+        ))
+    with open(out / "summary.csv", "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]) if rows else ["label"])
+        writer.writeheader()
+        writer.writerows(rows)
+    lines = ["| configuration | env | seeds | final AverageReturn (mean +- s.e.) | per seed | solved (threshold) "
+             "| timesteps to solve (mean of solved) | timesteps | wall time per run (s) | FPS |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        solved = (f"{round(r['solved_fraction'] * r['seeds'])}/{r['seeds']} (> {r['threshold']:g})"
+                  if r["threshold"] is not None else "n/a")
+        to_solve = f"{r['timesteps_to_solve_mean']:.0f}" if not math.isnan(r["timesteps_to_solve_mean"]) else "-"
+        lines.append(f"| {r['label']} | {r['env']} | {r['seeds']} | {r['final_return_mean']:.1f} +- {r['final_return_se']:.1f} "
+                     f"| {r['per_seed']} | {solved} | {to_solve} | {r['timesteps']} | {r['wall_time_s']:.0f} | {r['fps']:.0f} |")
+    (out / "summary.md").write_text("\n".join(lines) + "\n")
+    return rows
+
+
+def _curve_matrix(results: list[dict], key: str, x_axis: str) -> tuple[np.ndarray, np.ndarray]:
+    # Seeds on one x grid: iterations are shared as they are; timesteps are interpolated
+    if x_axis == "iterations":
+        n = min(len(r["progress"][key]) for r in results)
+        return np.arange(1, n + 1), np.array([r["progress"][key][:n] for r in results])
+    end = min(r["progress"]["time/total_timesteps"][-1] for r in results)
+    grid = np.linspace(0, end, 200)
+    ys = []
+    for r in results:
+        x, y = r["progress"]["time/total_timesteps"], r["progress"][key]
+        ok = ~np.isnan(y)
+        ys.append(np.interp(grid, x[ok], y[ok], left=np.nan) if ok.any() else np.full_like(grid, np.nan))
+    return grid, np.array(ys)
+
+
+def plot(out: Path, runs: dict[tuple[str, str], list[dict]], x_axis: str, per_seed: bool) -> list[Path]:
+    """Mean +- 1 standard error over seeds, one line per configuration; per-seed panels if asked."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    written = []
+    for env in sorted({env for _, env in runs}):
+        labelled = [(label, results) for (label, e), results in runs.items() if e == env]
+        keys = ["rollout/ep_rew_mean"] + [k for k in DIAGNOSTICS if any(k in r["progress"] for _, rs in labelled for r in rs)]
+        fig, axes = plt.subplots(1, len(keys), figsize=(4.2 * len(keys), 3.6), squeeze=False)
+        for ax, key in zip(axes[0], keys):
+            for label, results in labelled:
+                usable = [r for r in results if key in r["progress"]]
+                if not usable:
+                    continue
+                x, ys = _curve_matrix(usable, key, x_axis)
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore", RuntimeWarning)  # iterations no seed has a value for yet
+                    mean = np.nanmean(ys, axis=0)
+                    se = np.nanstd(ys, axis=0, ddof=1) / np.sqrt(np.sum(~np.isnan(ys), axis=0)) if len(ys) > 1 else 0 * mean
+                ax.plot(x, mean, label=f"{label} ({len(usable)})")
+                ax.fill_between(x, mean - se, mean + se, alpha=0.25)
+            threshold = solved_threshold(env)
+            if key == "rollout/ep_rew_mean" and threshold is not None:
+                ax.axhline(threshold, color="grey", linestyle=":", linewidth=1)
+            ax.set_title(key.split("/")[1] if key != "rollout/ep_rew_mean" else f"{env}: AverageReturn", fontsize=9)
+            ax.set_xlabel(x_axis)
+        axes[0][0].legend(fontsize=7)
+        fig.tight_layout()
+        path = out / f"{env}_{x_axis}.png"
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        written.append(path)
+        if per_seed:
+            fig, axes = plt.subplots(1, len(labelled), figsize=(4.2 * len(labelled), 3.4), squeeze=False, sharey=True)
+            for ax, (label, results) in zip(axes[0], labelled):
+                for r in sorted(results, key=lambda r: r["seed"]):
+                    x, ys = _curve_matrix([r], "rollout/ep_rew_mean", x_axis)
+                    ax.plot(x, ys[0], linewidth=1, label=f"seed {r['seed']}")
+                ax.set_title(label, fontsize=8)
+                ax.set_xlabel(x_axis)
+            axes[0][0].set_ylabel("AverageReturn")
+            axes[0][0].legend(fontsize=6)
+            fig.tight_layout()
+            path = out / f"{env}_{x_axis}_per_seed.png"
+            fig.savefig(path, dpi=110)
+            plt.close(fig)
+            written.append(path)
+    return written
+
+
+def main(argv: list[str]) -> None:
+    """``sb3-pg benchmark``: see the module docstring."""
+    parser = argparse.ArgumentParser(prog="sb3-pg benchmark", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--runs", nargs="+", required=True, help="specs: NAME or ALGO:ENV, [@CONFIG], [+key=value...]")
+    parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2, 3, 4])
+    parser.add_argument("-n", "--n-timesteps", type=int, default=None, help="budget per run (default: the config's)")
+    parser.add_argument("--n-jobs", type=int, default=1, help="runs in parallel (one torch thread each)")
+    parser.add_argument("--out", type=Path, required=True)
+    parser.add_argument("--x-axis", choices=["iterations", "timesteps"], default="iterations")
+    parser.add_argument("--per-seed", action="store_true", help="also plot each seed's curve")
+    parser.add_argument("--summarize-only", action="store_true", help="do not train; summarise the finished runs")
+    args = parser.parse_args(argv)
+    specs = [parse_spec(text) for text in args.runs]
+    if args.n_jobs < 1:
+        raise UsageError(f"--n-jobs must be >= 1, got {args.n_jobs}")
+    args.out.mkdir(parents=True, exist_ok=True)
+    if not args.summarize_only:
+        jobs = [(spec, seed) for seed in args.seeds for spec in specs]
+        with ThreadPoolExecutor(args.n_jobs) as pool:
+            list(pool.map(lambda job: run_one(args.out, job[0], job[1], args.n_timesteps), jobs))
+    runs = collect(args.out, specs, args.seeds)
+    if not runs:
+        raise UsageError(f"no finished runs under {args.out}")
+    summarize(args.out, runs)
+    for path in plot(args.out, runs, args.x_axis, args.per_seed):
+        print("wrote", path)
+    print((args.out / "summary.md").read_text())
