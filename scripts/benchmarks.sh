@@ -1,0 +1,42 @@
+#!/usr/bin/env bash
+# Every learning benchmark in docs/benchmarks.md, in the order they were run. Each command is
+# resumable (finished runs are skipped), so this script can be stopped and started again.
+# Two worker processes, one torch thread each (a 2-core machine).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+JOBS=${JOBS:-2}
+B=docs/benchmarks
+
+# Thesis Fig. 4.3 (left) and Fig. 2.6: TRPO (Table 4.2, Mlp:32:elu) vs VanillaPG + Adam
+# (Mlp:64-64:elu) on CartPole-v0, gamma 0.99, lambda in {0.96, ..., 1}, 7 seeds each
+sb3-pg benchmark --out $B/fig4.3_cartpole --n-jobs $JOBS --seeds 0 1 2 3 4 5 6 --runs \
+  table4.2-cartpole+gae_lambda=0.97 table4.2-cartpole+gae_lambda=0.98 table4.2-cartpole+gae_lambda=0.99 \
+  table4.2-cartpole+gae_lambda=1.0 fig2.6-cartpole-adam+gae_lambda=0.96 fig2.6-cartpole-adam+gae_lambda=0.97 \
+  fig2.6-cartpole-adam+gae_lambda=0.98 fig2.6-cartpole-adam+gae_lambda=0.99 fig2.6-cartpole-adam+gae_lambda=1.0
+
+# Thesis Fig. 2.4 (a subset of the gamma/lambda grid): Algorithm 2, Mlp:32:elu, SGD 1/k
+sb3-pg benchmark --out $B/fig2.4_cartpole --n-jobs $JOBS --seeds 0 1 2 3 4 5 6 --per-seed --runs \
+  alg2-cartpole+gamma=0.98+gae_lambda=0.97 alg2-cartpole+gamma=0.99+gae_lambda=0.97 \
+  alg2-cartpole+gamma=0.99+gae_lambda=0.99 alg2-cartpole+gamma=0.999+gae_lambda=0.97
+
+# Thesis Fig. 3.2: NPG + GAE on CartPole-v0, gamma 0.99, lambda in {0.96, ..., 1}
+sb3-pg benchmark --out $B/fig3.2_cartpole --n-jobs $JOBS --seeds 0 1 2 3 4 5 6 --runs \
+  fig3.2-npg-cartpole+gae_lambda=0.96 fig3.2-npg-cartpole+gae_lambda=0.97 fig3.2-npg-cartpole+gae_lambda=0.98 \
+  fig3.2-npg-cartpole+gae_lambda=0.99 fig3.2-npg-cartpole+gae_lambda=1.0
+
+# Thesis Table 3.1: mean KL after one NPG update, alpha = beta
+sb3-pg benchmark --out $B/table3.1 --n-jobs $JOBS --seeds 0 1 2 --runs \
+  table3.1-npg-kl+learning_rate=0.1 table3.1-npg-kl+learning_rate=0.2 table3.1-npg-kl+learning_rate=0.3 \
+  table3.1-npg-kl+learning_rate=0.4 table3.1-npg-kl+learning_rate=0.5 table3.1-npg-kl+learning_rate=0.6
+
+# Our TRPO vs sb3-contrib's with rl-zoo's tuned settings (benchmark/*.yml), same budget and seeds
+Z=zoo_hyperparams/benchmark
+for env in CartPole-v1 Pendulum-v1 LunarLanderContinuous-v3 HalfCheetah-v5; do
+  sb3-pg benchmark --out $B/trpo_vs_contrib --n-jobs $JOBS --seeds 0 1 2 3 4 -n 100000 --x-axis timesteps --runs \
+    sb3pg_trpo:$env@$Z/sb3pg_trpo.yml trpo:$env@$Z/trpo.yml
+done
+
+# Thesis Fig. 2.3, 3.1 and 4.3 (right): Vanilla (Algorithm 1), NPG and TRPO on
+# MountainCarContinuous-v0, Linear policy, 20 episodes per iteration; 1M-step budget each
+sb3-pg benchmark --out $B/mountaincar --n-jobs $JOBS --seeds 0 1 2 -n 1000000 --per-seed --runs \
+  alg1-mountaincar fig3.1-npg-mountaincar table4.2-mountaincar
