@@ -31,10 +31,11 @@ sb3-pg benchmark --out $B/table3.1 --n-jobs $JOBS --seeds 0 1 2 --runs \
 
 # Our TRPO vs sb3-contrib's with rl-zoo's tuned settings (benchmark/*.yml), same budget and seeds
 Z=zoo_hyperparams/benchmark
+RUNS=()
 for env in CartPole-v1 Pendulum-v1 LunarLanderContinuous-v3 HalfCheetah-v5; do
-  sb3-pg benchmark --out $B/trpo_vs_contrib --n-jobs $JOBS --seeds 0 1 2 3 4 -n 100000 --x-axis timesteps --runs \
-    sb3pg_trpo:$env@$Z/sb3pg_trpo.yml trpo:$env@$Z/trpo.yml
+  RUNS+=(sb3pg_trpo:$env@$Z/sb3pg_trpo.yml trpo:$env@$Z/trpo.yml)
 done
+sb3-pg benchmark --out $B/trpo_vs_contrib --n-jobs $JOBS --seeds 0 1 2 3 4 -n 100000 --x-axis timesteps --runs "${RUNS[@]}"
 
 # Thesis Fig. 2.3, 3.1 and 4.3 (right): Vanilla (Algorithm 1), NPG and TRPO on
 # MountainCarContinuous-v0, Linear policy, 20 episodes per iteration; 1M-step budget each
