@@ -6,11 +6,14 @@ import sys
 import zipfile
 from pathlib import Path
 
+import numpy as np
 import optuna
 import pytest
 import yaml
 
 from sb3_pg import NPG, TRPO, VanillaPG
+from rl_zoo3.utils import ALGOS
+
 from sb3_pg.zoo import ZOO_ALGOS, register
 from sb3_pg.zoo.cli import main
 from sb3_pg.zoo.config import EXPERIMENTS, hyperparams_dir
@@ -101,6 +104,7 @@ def yaml_entries():
     entries = []
     files = {EXPERIMENTS[name].config: EXPERIMENTS[name].algo for name in EXPERIMENTS}
     files.update({f"{algo}.yml": algo for algo in ZOO_ALGOS})
+    files.update({"benchmark/sb3pg_trpo.yml": "sb3pg_trpo", "benchmark/trpo.yml": "trpo"})
     for config, algo in sorted(files.items()):
         for env_id, hyperparams in yaml.safe_load((hyperparams_dir() / config).read_text()).items():
             if env_id != "default":
@@ -111,7 +115,7 @@ def yaml_entries():
 def test_every_shipped_yaml_is_named_by_an_experiment_or_an_algorithm():
     shipped = {str(path.relative_to(hyperparams_dir())) for path in hyperparams_dir().rglob("*.yml")}
     named = {exp.config for exp in EXPERIMENTS.values()} | {f"{algo}.yml" for algo in ZOO_ALGOS}
-    assert shipped == named
+    assert shipped == named | {"benchmark/sb3pg_trpo.yml", "benchmark/trpo.yml"}
     for name, exp in EXPERIMENTS.items():
         assert exp.env in yaml.safe_load(exp.path.read_text()), name
 
@@ -124,11 +128,30 @@ def test_every_yaml_entry_builds_and_runs(tmp_path, monkeypatch, algo, config, e
     short = ["batch_episodes:1"] if "batch_episodes" in hyperparams else ["n_steps:8"]
     main(["train", "--algo", algo, "--env", env_id, "-conf", str(hyperparams_dir() / config), "-n", str(8 * n_envs),
           "-f", "logs", "--eval-freq", "-1", "--seed", "0", "--num-threads", "1", "--verbose", "0", "-params", *short])
-    model = ZOO_ALGOS[algo].load(tmp_path / "logs" / algo / f"{env_id}_1" / f"{env_id}.zip")
+    model = ALGOS[algo].load(tmp_path / "logs" / algo / f"{env_id}_1" / f"{env_id}.zip")
     assert model.num_timesteps >= 8 * n_envs and model.n_envs == n_envs
     for key in ("gamma", "gae_lambda", "target_kl"):
         if key in hyperparams:
             assert getattr(model, key) == hyperparams[key]
+
+
+def test_benchmark_configs_differ_only_where_the_meaning_differs():
+    # Ours is sb3-contrib's rl-zoo entry plus the translation of docs/trpo.md, nothing else
+    import gymnasium as gym
+
+    ours = yaml.safe_load((hyperparams_dir() / "benchmark/sb3pg_trpo.yml").read_text())
+    theirs = yaml.safe_load((hyperparams_dir() / "benchmark/trpo.yml").read_text())
+    assert ours.keys() == theirs.keys()
+    translation = {"value_fitter": "adam", "value_target": "lambda_return", "normalize_advantage": True,
+                   "line_search_max_iter": 10}
+    for env_id in ours:
+        space = gym.make(env_id).action_space
+        action_dim = int(np.prod(space.shape)) if isinstance(space, gym.spaces.Box) else 1
+        expected = {"gae_lambda": 0.95, **theirs[env_id], **translation,
+                    "target_kl": theirs[env_id].get("target_kl", 0.01) * action_dim}
+        assert ours[env_id].keys() == expected.keys(), env_id
+        for key, value in expected.items():
+            assert ours[env_id][key] == (pytest.approx(value) if isinstance(value, float) else value), (env_id, key)
 
 
 def run_main(capsys, *args):

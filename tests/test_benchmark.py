@@ -1,0 +1,88 @@
+"""sb3-pg benchmark: run specs, resumability, the summary's numbers, the plots."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from sb3_pg.zoo.benchmark import Spec, main, parse_spec, run_folder, summarize
+from sb3_pg.zoo.config import UsageError
+
+
+def test_parse_spec_forms():
+    exp = parse_spec("table4.2-cartpole+gae_lambda=0.99")
+    assert (exp.algo, exp.env) == ("sb3pg_trpo", "CartPole-v0")
+    assert exp.train_args == ("--experiment", "table4.2-cartpole", "-params", "gae_lambda:0.99")
+    pair = parse_spec("trpo:Pendulum-v1@my.yml+n_envs=1+gamma=0.9")
+    assert (pair.algo, pair.env) == ("trpo", "Pendulum-v1")
+    assert pair.train_args == ("--algo", "trpo", "--env", "Pendulum-v1", "-conf", "my.yml", "-params", "n_envs:1", "gamma:0.9")
+    with pytest.raises(UsageError, match="neither an experiment name nor ALGO:ENV"):
+        parse_spec("table4.2-cartpol")
+    with pytest.raises(UsageError, match="must be key=value"):
+        parse_spec("trpo:CartPole-v1+gamma")
+
+
+def _run(label, env, seed, returns, steps_per_iteration=100):
+    returns = np.asarray(returns, dtype=float)
+    progress = {"rollout/ep_rew_mean": returns, "time/iterations": np.arange(1, len(returns) + 1),
+                "time/total_timesteps": steps_per_iteration * np.arange(1, len(returns) + 1)}
+    return dict(label=label, env=env, seed=seed, timesteps=int(progress["time/total_timesteps"][-1]), wall_time_s=10.0,
+                fps=50.0, progress=progress)
+
+
+def test_summary_numbers(tmp_path):
+    runs = {("a", "CartPole-v0"): [_run("a", "CartPole-v0", 0, [10, 196, 190]), _run("a", "CartPole-v0", 1, [10, 50, 200]),
+                                   _run("a", "CartPole-v0", 2, [10, 20, 30])],
+            ("b", "Pendulum-v1"): [_run("b", "Pendulum-v1", 0, [-900, -500])]}
+    rows = {row["label"]: row for row in summarize(tmp_path, runs)}
+    finals = np.array([190.0, 200.0, 30.0])
+    assert rows["a"]["final_return_mean"] == pytest.approx(finals.mean())
+    assert rows["a"]["final_return_se"] == pytest.approx(finals.std(ddof=1) / math.sqrt(3))
+    # Solved = AverageReturn above 195 at some iteration: seed 0 at 200 steps, seed 1 at 300, seed 2 never
+    assert rows["a"]["solved_fraction"] == pytest.approx(2 / 3)
+    assert rows["a"]["timesteps_to_solve_mean"] == pytest.approx(250)
+    assert rows["b"]["threshold"] is None and math.isnan(rows["b"]["solved_fraction"])
+    table = (tmp_path / "summary.md").read_text()
+    assert "| a | CartPole-v0 | 3 | 140.0 +- 55.1 | 190 200 30 | 2/3 (> 195) | 250 |" in table
+    assert "| b | Pendulum-v1 | 1 | -500.0 +- nan |" in table and "n/a" in table
+    assert (tmp_path / "summary.csv").read_text().startswith("label,env,seeds,final_return_mean")
+
+
+def test_benchmark_runs_in_parallel_resumes_and_plots(tmp_path, capsys):
+    args = ["--runs", "sb3pg_vpg:CartPole-v1+n_envs=1+n_steps=128", "sb3pg_npg:CartPole-v1+n_envs=1+n_steps=128",
+            "--seeds", "0", "-n", "256", "--n-jobs", "2", "--out", str(tmp_path), "--per-seed"]
+    main(args)
+    specs = [parse_spec(text) for text in args[1:3]]
+    results = [json.loads((run_folder(tmp_path, spec, 0) / "result.json").read_text()) for spec in specs]
+    assert [r["timesteps"] for r in results] == [256, 256] and all(r["iterations"] == 2 for r in results)
+    for spec in specs:
+        folder = run_folder(tmp_path, spec, 0)
+        assert list(folder.glob("zoo/*/*/*.monitor.csv")) and list(folder.glob("zoo/*/*/progress.csv"))
+    header = next(iter(run_folder(tmp_path, specs[1], 0).glob("zoo/*/*/progress.csv"))).read_text().splitlines()[0]
+    assert "train/cg_iterations" in header and "train/entropy" in header and "train/explained_variance" in header
+    assert (tmp_path / "CartPole-v1_iterations.png").stat().st_size > 10_000
+    assert (tmp_path / "CartPole-v1_iterations_per_seed.png").is_file()
+
+    # Finished runs are not run again; an unfinished one (no result.json) is
+    done = run_folder(tmp_path, specs[0], 0) / "result.json"
+    stamp = done.stat().st_mtime_ns
+    (run_folder(tmp_path, specs[1], 0) / "result.json").unlink()
+    capsys.readouterr()
+    main(args)
+    out = capsys.readouterr().out
+    assert done.stat().st_mtime_ns == stamp
+    assert "done sb3pg_npg" in out and "done sb3pg_vpg" not in out
+    assert len(list(run_folder(tmp_path, specs[1], 0).glob("zoo/*/*/progress.csv"))) == 1
+
+
+def test_failed_run_is_reported_and_left_out(tmp_path, capsys):
+    spec = "sb3pg_trpo:CartPole-v1+target_kl=-1"
+    with pytest.raises(UsageError, match="no finished runs"):
+        main(["--runs", spec, "--seeds", "0", "-n", "64", "--out", str(tmp_path)])
+    assert "FAILED" in capsys.readouterr().out
+    assert not (run_folder(tmp_path, parse_spec(spec), 0) / "result.json").exists()
+
+
+def test_spec_folder_is_a_safe_name():
+    assert Spec("trpo:Pendulum-v1@a/b.yml+x=1", "trpo", "Pendulum-v1", ()).folder == "trpo_Pendulum-v1_a_b.yml_x=1"
