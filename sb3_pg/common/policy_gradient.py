@@ -29,7 +29,7 @@ from sb3_pg.common.natural_gradient import assign_flat_parameters, flat_grad, fl
 from sb3_pg.common.policy_parts import actor_parameters, critic_parameters, distribution_inputs, kl_per_state, torch_distribution
 from sb3_pg.common.validation import check_positive_int, check_unit_interval
 from sb3_pg.common.schedules import StepSizeSchedule, validate_step_size
-from sb3_pg.common.value_fitting import VALUE_FITTERS, fit_full_batch_lbfgs, fit_minibatch_adam, value_loss
+from sb3_pg.common.value_fitting import VALUE_FITTERS, fit_full_batch_lbfgs, fit_minibatch_adam, make_adam, value_loss
 
 SUPPORTED_ACTION_SPACES = (spaces.Box, spaces.Discrete, spaces.MultiDiscrete, spaces.MultiBinary)
 
@@ -211,7 +211,7 @@ class PolicyGradientBase(OnPolicyAlgorithm):
                 critic, lr=self.critic_lr_schedule(1.0), max_iter=self.n_critic_updates, line_search_fn="strong_wolfe"
             )
         else:
-            self.critic_optimizer = th.optim.Adam(critic, lr=self.critic_lr_schedule(1.0))
+            self.critic_optimizer = make_adam(critic, lr=self.critic_lr_schedule(1.0))
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         return ["policy", "policy.optimizer", "critic_optimizer"], []
@@ -409,7 +409,8 @@ class PolicyGradientBase(OnPolicyAlgorithm):
         if self.value_fitter == "lbfgs":
             fit_full_batch_lbfgs(self.policy, self.critic_optimizer, data.observations, data.returns)  # type: ignore[arg-type]
         else:
-            fit_minibatch_adam(self.policy, self.critic_optimizer, buffer, self.n_critic_updates, self.batch_size)
+            fit_minibatch_adam(self.policy, self.critic_optimizer, data.observations, data.returns, self.n_critic_updates,
+                               self.batch_size)
         with th.no_grad():
             loss_after = value_loss(self.policy, data.observations, data.returns).item()
         if not math.isfinite(loss_after) or not bool(th.isfinite(flat_parameters(params)).all()):

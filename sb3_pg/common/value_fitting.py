@@ -2,7 +2,6 @@
 
 import torch as th
 import torch.nn.functional as F
-from stable_baselines3.common.buffers import RolloutBuffer
 from stable_baselines3.common.policies import ActorCriticPolicy
 from stable_baselines3.common.type_aliases import PyTorchObs
 
@@ -43,20 +42,42 @@ def fit_full_batch_lbfgs(policy: ActorCriticPolicy, optimizer: th.optim.LBFGS, o
     optimizer.step(closure)
 
 
+def make_adam(params: list[th.nn.Parameter], lr: float) -> th.optim.Adam:
+    """
+    :return: Adam over ``params``, fused (one kernel for all parameters) where this torch build
+        supports it: the same update, at a fraction of the per-step overhead of small critics
+    """
+    try:
+        return th.optim.Adam(params, lr=lr, fused=True)
+    except (RuntimeError, TypeError):
+        return th.optim.Adam(params, lr=lr)
+
+
+def _rows(obs: PyTorchObs, indices: th.Tensor) -> PyTorchObs:
+    return {key: value[indices] for key, value in obs.items()} if isinstance(obs, dict) else obs[indices]
+
+
 def fit_minibatch_adam(
-    policy: ActorCriticPolicy, optimizer: th.optim.Optimizer, rollout_buffer: RolloutBuffer, n_epochs: int, batch_size: int
+    policy: ActorCriticPolicy, optimizer: th.optim.Optimizer, obs: PyTorchObs, targets: th.Tensor, n_epochs: int,
+    batch_size: int
 ) -> None:
     """
-    ``n_epochs`` passes of minibatch gradient steps (as sb3-contrib's TRPO fits its critic).
+    ``n_epochs`` passes over the batch in shuffled minibatches of ``batch_size`` (the last one
+    may be smaller), one optimizer step each: how sb3-contrib's TRPO fits its critic. The batch
+    is indexed as tensors, not re-read from the rollout buffer for every minibatch.
 
     :param policy: The actor-critic policy
     :param optimizer: Optimizer over the critic's parameters
-    :param rollout_buffer: Buffer holding the batch, with its ``returns`` as targets
+    :param obs: All observations of the batch
+    :param targets: All targets of the batch
     :param n_epochs: Passes over the batch
     :param batch_size: Minibatch size
     """
+    n = len(targets)
     for _ in range(n_epochs):
-        for data in rollout_buffer.get(batch_size):
+        order = th.randperm(n, device=targets.device)
+        for start in range(0, n, batch_size):
+            rows = order[start : start + batch_size]
             optimizer.zero_grad()
-            value_loss(policy, data.observations, data.returns).backward()
+            value_loss(policy, _rows(obs, rows), targets[rows]).backward()
             optimizer.step()
