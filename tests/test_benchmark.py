@@ -86,3 +86,18 @@ def test_failed_run_is_reported_and_left_out(tmp_path, capsys):
 
 def test_spec_folder_is_a_safe_name():
     assert Spec("trpo:Pendulum-v1@a/b.yml+x=1", "trpo", "Pendulum-v1", ()).folder == "trpo_Pendulum-v1_a_b.yml_x=1"
+
+
+def test_speed_pair_starts_from_the_same_weights_and_times_every_phase():
+    import torch as th
+
+    from sb3_pg.zoo.speed import build_pair, iteration_times
+
+    ours, theirs = build_pair("Pendulum-v1", 64, [8, 8])
+    for mine, contrib in zip(ours.policy.state_dict().values(), theirs.policy.state_dict().values()):
+        assert th.equal(mine, contrib)
+    assert ours.target_kl == theirs.target_kl * 1 and ours.value_fitter == "adam" and ours.batch_size == theirs.batch_size
+    times = iteration_times("CartPole-v1", 64, 1, [8])
+    assert all(times[key] > 0 for key in ("ceiling_rollout", "ours_policy_step", "ours_value_fit", "contrib_policy_step"))
+    assert times["ours_train"] >= times["ours_policy_step"] + times["ours_value_fit"]
+    assert times["ours_fps"] == 64 / (times["ours_rollout"] + times["ours_train"])

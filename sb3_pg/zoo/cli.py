@@ -10,6 +10,7 @@ registered, every rl_zoo3 flag passed through.
     sb3-pg plot_train --algo sb3pg_trpo --env CartPole-v0 -f logs
     sb3-pg experiments              list the thesis experiments by name
     sb3-pg benchmark --runs table4.2-cartpole fig2.6-cartpole-adam --seeds 0 1 2 --n-jobs 2 --out bench
+    sb3-pg speed --envs CartPole-v1 HalfCheetah-v5 --scaling
 
 Bad input (unknown algorithm, env or experiment, a misspelt hyperparameter, a missing config)
 prints one line naming the problem and exits with status 2, before anything is written.
@@ -163,6 +164,7 @@ COMMANDS: dict[str, Callable[[list[str]], None]] = {
     "all_plots": _plot_command("all_plots"),
     "experiments": list_experiments,
     "benchmark": lambda argv: __import__("sb3_pg.zoo.benchmark", fromlist=["main"]).main(argv),
+    "speed": lambda argv: __import__("sb3_pg.zoo.speed", fromlist=["main"]).main(argv),
 }
 
 

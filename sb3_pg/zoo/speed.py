@@ -1,0 +1,197 @@
+"""
+``sb3-pg speed``: where an iteration's time goes, ours against sb3-contrib's TRPO and against
+SB3's rollout alone (the ceiling), measured in one process with the three interleaved, so that
+the ratios hold on a noisy machine.
+
+Per env: the same network and batch for all three; sb3-contrib's defaults where the
+hyperparameters mean the same (CG 15 steps, damping 0.1, Adam critic: lr 1e-3, 10 epochs of
+128-sample minibatches, 10 line-search tries) and ours translated as in docs/trpo.md (true KL =
+sb3-contrib's target_kl x action dimension, lambda-return target, normalised advantages).
+sb3-contrib's policy step is timed by running its ``train()`` once with no critic epochs on a
+copy of the weights; its critic time is the rest of its full ``train()``.
+
+Scaling (``--scaling``): our update (policy step + value fit) on 2k, 8k and 32k-sample batches
+with the 64-64 network, and on 2k with 256-256, each against sb3-contrib's on the same data.
+
+    sb3-pg speed --envs CartPole-v1 HalfCheetah-v5 --iterations 8 --scaling --out docs/benchmarks/speed
+"""
+
+import argparse
+import copy
+import json
+import platform
+import statistics
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import torch as th
+from sb3_contrib import TRPO as ContribTRPO
+from stable_baselines3.common.env_util import make_vec_env
+
+from sb3_pg import TRPO
+
+
+def _action_dim(env_id: str) -> int:
+    space = gym.make(env_id).action_space
+    return int(np.prod(space.shape)) if isinstance(space, gym.spaces.Box) else 1
+
+
+def build_pair(env_id: str, n_steps: int, net: list[int], seed: int = 0) -> tuple[TRPO, ContribTRPO]:
+    """:return: our TRPO and sb3-contrib's, same network, batch and initial weights, settings translated"""
+    policy_kwargs = dict(net_arch=dict(pi=net, vf=net))
+    common = dict(n_steps=n_steps, cg_max_steps=15, cg_damping=0.1, n_critic_updates=10, batch_size=128, seed=seed,
+                  learning_rate=1e-3, policy_kwargs=policy_kwargs)
+    ours = TRPO("MlpPolicy", make_vec_env(env_id, n_envs=1, seed=seed), target_kl=0.01 * _action_dim(env_id),
+                value_fitter="adam", line_search_max_iter=10, value_target="lambda_return", normalize_advantage=True,
+                gae_lambda=0.95, **common)
+    theirs = ContribTRPO("MlpPolicy", make_vec_env(env_id, n_envs=1, seed=seed), target_kl=0.01, **common)
+    theirs.policy.load_state_dict(ours.policy.state_dict())
+    return ours, theirs
+
+
+def _start(model) -> object:
+    _, callback = model._setup_learn(10**12, None)
+    callback.on_training_start(locals(), globals())
+    return callback
+
+
+def _timed(function) -> float:
+    start = time.perf_counter()
+    function()
+    return time.perf_counter() - start
+
+
+class _Stopwatch:
+    """Wraps our algorithm's two update phases to time them inside its own ``train()``."""
+
+    def __init__(self, model: TRPO):
+        self.times = {"policy_step": 0.0, "value_fit": 0.0}
+        for phase, name in (("policy_step", "_policy_step"), ("value_fit", "_fit_value_function")):
+            setattr(model, name, self._wrap(phase, getattr(model, name)))
+
+    def _wrap(self, phase, method):
+        def timed(*args, **kwargs):
+            start = time.perf_counter()
+            result = method(*args, **kwargs)
+            self.times[phase] = time.perf_counter() - start
+            return result
+
+        return timed
+
+
+def _contrib_policy_step(theirs: ContribTRPO) -> float:
+    state = copy.deepcopy(theirs.policy.state_dict())
+    n_critic_updates, theirs.n_critic_updates = theirs.n_critic_updates, 0
+    seconds = _timed(theirs.train)
+    theirs.n_critic_updates = n_critic_updates
+    theirs.policy.load_state_dict(state)
+    return seconds
+
+
+def iteration_times(env_id: str, n_steps: int, iterations: int, net: list[int]) -> dict[str, float]:
+    """Median seconds per iteration of each phase (the first iteration is a warm-up and not counted)."""
+    ours, theirs = build_pair(env_id, n_steps, net)
+    ceiling = ContribTRPO("MlpPolicy", make_vec_env(env_id, n_envs=1, seed=1), n_steps=n_steps,
+                          policy_kwargs=dict(net_arch=dict(pi=net, vf=net)), seed=1)
+    callbacks = {id(model): _start(model) for model in (ours, theirs, ceiling)}
+    stopwatch = _Stopwatch(ours)
+    samples: dict[str, list[float]] = {key: [] for key in (
+        "ceiling_rollout", "ours_rollout", "ours_policy_step", "ours_value_fit", "ours_train",
+        "contrib_rollout", "contrib_policy_step", "contrib_train")}
+    for i in range(iterations + 1):
+        row = {
+            "ceiling_rollout": _timed(lambda: ceiling.collect_rollouts(ceiling.env, callbacks[id(ceiling)],
+                                                                       ceiling.rollout_buffer, n_steps)),
+            "ours_rollout": _timed(lambda: ours.collect_rollouts(ours.env, callbacks[id(ours)], ours.rollout_buffer, n_steps)),
+            "ours_train": _timed(ours.train),
+            "contrib_rollout": _timed(lambda: theirs.collect_rollouts(theirs.env, callbacks[id(theirs)],
+                                                                      theirs.rollout_buffer, n_steps)),
+        }
+        row["ours_policy_step"], row["ours_value_fit"] = stopwatch.times["policy_step"], stopwatch.times["value_fit"]
+        row["contrib_policy_step"] = _contrib_policy_step(theirs)
+        row["contrib_train"] = _timed(theirs.train)
+        if i > 0:
+            for key, value in row.items():
+                samples[key].append(value)
+    result = {key: statistics.median(values) for key, values in samples.items()}
+    result["contrib_value_fit"] = result["contrib_train"] - result["contrib_policy_step"]
+    for who in ("ours", "contrib"):
+        result[f"{who}_fps"] = n_steps / (result[f"{who}_rollout"] + result[f"{who}_train"])
+    result["ceiling_fps"] = n_steps / result["ceiling_rollout"]
+    return result
+
+
+def update_times(env_id: str, n_steps: int, net: list[int], repeats: int) -> dict[str, float]:
+    """Our update and sb3-contrib's on the same rollout and weights (median of ``repeats``)."""
+    ours, theirs = build_pair(env_id, n_steps, net)
+    ours.collect_rollouts(ours.env, _start(ours), ours.rollout_buffer, n_steps)
+    _start(theirs)
+    theirs.rollout_buffer = copy.deepcopy(ours.rollout_buffer)
+    start_state = copy.deepcopy(ours.policy.state_dict())
+    ours_times, contrib_times = [], []
+    for _ in range(repeats):
+        ours.policy.load_state_dict(start_state)
+        ours_times.append(_timed(ours.train))
+        theirs.policy.load_state_dict(start_state)
+        contrib_times.append(_timed(theirs.train))
+    n_params = sum(p.numel() for p in ours.policy.parameters())
+    return {"ours_train": statistics.median(ours_times), "contrib_train": statistics.median(contrib_times),
+            "parameters": n_params}
+
+
+def _machine() -> str:
+    return f"{platform.processor() or platform.machine()}, {th.get_num_threads()} torch thread(s), torch {th.__version__}"
+
+
+def main(argv: list[str]) -> None:
+    """``sb3-pg speed``: see the module docstring."""
+    parser = argparse.ArgumentParser(prog="sb3-pg speed", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--envs", nargs="+", default=["CartPole-v1", "HalfCheetah-v5"])
+    parser.add_argument("--n-steps", type=int, default=2048)
+    parser.add_argument("--iterations", type=int, default=8)
+    parser.add_argument("--scaling", action="store_true", help="also time the update at 2k/8k/32k samples and 256-256")
+    parser.add_argument("--scaling-env", default="HalfCheetah-v5")
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--out", type=Path, default=None, help="folder for speed.md and speed.json")
+    args = parser.parse_args(argv)
+    th.set_num_threads(args.threads)
+
+    lines = [f"Machine: {_machine()}. Batch {args.n_steps} steps (1 env), 64-64 networks, median of "
+             f"{args.iterations} iterations.", "",
+             "| env | SB3 rollout (ceiling) s | ours rollout s | ours policy step s | ours value fit s | ours train() s "
+             "| sb3-contrib rollout s | sb3-contrib policy step s | sb3-contrib value fit s | sb3-contrib train() s "
+             "| train() ours / sb3-contrib | FPS ceiling | FPS ours | FPS sb3-contrib | ours / ceiling | sb3-contrib / ceiling |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    report: dict[str, object] = {"machine": _machine(), "n_steps": args.n_steps, "iterations": {}}
+    for env_id in args.envs:
+        r = iteration_times(env_id, args.n_steps, args.iterations, [64, 64])
+        report["iterations"][env_id] = r  # type: ignore[index]
+        lines.append(
+            f"| {env_id} | {r['ceiling_rollout']:.3f} | {r['ours_rollout']:.3f} | {r['ours_policy_step']:.3f} "
+            f"| {r['ours_value_fit']:.3f} | {r['ours_train']:.3f} | {r['contrib_rollout']:.3f} "
+            f"| {r['contrib_policy_step']:.3f} | {r['contrib_value_fit']:.3f} | {r['contrib_train']:.3f} "
+            f"| {r['ours_train'] / r['contrib_train']:.2f} | {r['ceiling_fps']:.0f} | {r['ours_fps']:.0f} "
+            f"| {r['contrib_fps']:.0f} | {r['ours_fps'] / r['ceiling_fps']:.2f} | {r['contrib_fps'] / r['ceiling_fps']:.2f} |")
+        print(lines[-1], flush=True)
+    if args.scaling:
+        lines += ["", f"Update cost (train(), median of {args.repeats}, same data and weights) on {args.scaling_env}:", "",
+                  "| batch | network | parameters | ours s | sb3-contrib s | ours / sb3-contrib | ours per 1k samples s |",
+                  "|---|---|---|---|---|---|---|"]
+        report["scaling"] = []
+        for n_steps, net in ((2048, [64, 64]), (8192, [64, 64]), (32768, [64, 64]), (2048, [256, 256])):
+            r = update_times(args.scaling_env, n_steps, net, args.repeats)
+            report["scaling"].append({"n_steps": n_steps, "net": net, **r})  # type: ignore[union-attr]
+            lines.append(f"| {n_steps} | {'-'.join(map(str, net))} | {r['parameters']} | {r['ours_train']:.3f} "
+                         f"| {r['contrib_train']:.3f} | {r['ours_train'] / r['contrib_train']:.2f} "
+                         f"| {1000 * r['ours_train'] / n_steps:.4f} |")
+            print(lines[-1], flush=True)
+    text = "\n".join(lines) + "\n"
+    if args.out is not None:
+        args.out.mkdir(parents=True, exist_ok=True)
+        (args.out / "speed.md").write_text(text)
+        (args.out / "speed.json").write_text(json.dumps(report, indent=1))
+    print(text)
