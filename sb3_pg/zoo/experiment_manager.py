@@ -4,6 +4,7 @@ import shutil
 from pathlib import Path
 from typing import Any
 
+from gymnasium.error import DependencyNotInstalled
 from rl_zoo3.exp_manager import ExperimentManager
 from rl_zoo3.utils import ALGOS
 from stable_baselines3.common.base_class import BaseAlgorithm
@@ -59,11 +60,15 @@ class SB3PGExperimentManager(ExperimentManager):
         created = _first_missing(Path(self.save_path))
         try:
             return super().setup_experiment()
-        except (ValueError, TypeError, UsageError) as error:
+        except (ValueError, TypeError, UsageError, DependencyNotInstalled) as error:
             if created is not None and created.exists():
                 shutil.rmtree(created)
             if isinstance(error, UsageError):
                 raise
+            if isinstance(error, DependencyNotInstalled):  # e.g. Box2D or MuJoCo missing
+                extra = "mujoco" if "mujoco" in str(error).lower() else "box2d"
+                raise UsageError(f"{self.env_name.gym_id} needs an optional dependency: pip install \"sb3-pg[{extra}]\" "
+                                 f"({str(error).splitlines()[0]})") from error
             raise UsageError(f"{self.algo} on {self.env_name.gym_id}: {error}") from error
 
 
