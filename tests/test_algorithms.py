@@ -207,3 +207,17 @@ def test_stop_after_iterations_in_episode_mode():
     model = VanillaPG("MlpPolicy", "CartPole-v1", batch_episodes=2, seed=0, policy_kwargs=dict(net_arch=[8]))
     model.learn(10**9, callback=StopTrainingOnIterations(3))
     assert model._n_updates == 3
+
+
+@pytest.mark.parametrize("algo_class", [VanillaPG, NPG, TRPO])
+def test_last_update_diagnostics_reach_the_log(tmp_path, algo_class):
+    import csv
+
+    from stable_baselines3.common.logger import configure
+
+    model = algo_class("MlpPolicy", "CartPole-v1", n_steps=32, seed=0)
+    model.set_logger(configure(str(tmp_path), ["csv"]))
+    model.learn(32)  # one iteration: SB3 alone would never write its train/ values
+    rows = list(csv.DictReader(open(tmp_path / "progress.csv")))
+    assert [row["time/iterations"] for row in rows] == ["1", ""]
+    assert rows[-1]["train/n_updates"] == "1" and float(rows[-1]["train/explained_variance"]) <= 1.0

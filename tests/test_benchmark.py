@@ -101,3 +101,19 @@ def test_speed_pair_starts_from_the_same_weights_and_times_every_phase():
     assert all(times[key] > 0 for key in ("ceiling_rollout", "ours_policy_step", "ours_value_fit", "contrib_policy_step"))
     assert times["ours_train"] >= times["ours_policy_step"] + times["ours_value_fit"]
     assert times["ours_fps"] == 64 / (times["ours_rollout"] + times["ours_train"])
+
+
+def test_series_aligns_train_values_with_their_iteration():
+    from sb3_pg.zoo.benchmark import series
+
+    nan = float("nan")
+    # Rows as SB3 writes them for 3 iterations plus sb3-pg's final dump of the last update
+    progress = {"time/iterations": np.array([1, 2, 3, nan]), "rollout/ep_rew_mean": np.array([10, 20, 30, nan]),
+                "train/kl_divergence": np.array([nan, 0.1, 0.2, 0.3])}
+    assert series(progress, "rollout/ep_rew_mean").tolist() == [10, 20, 30]
+    assert series(progress, "train/kl_divergence").tolist() == [0.1, 0.2, 0.3]
+    assert np.isnan(series(progress, "train/entropy")).all() and len(series(progress, "train/entropy")) == 3
+    # Without the final row (sb3-contrib) the last update is missing
+    contrib = {key: value[:3] for key, value in progress.items()}
+    assert series(contrib, "train/kl_divergence")[:2].tolist() == [0.1, 0.2]
+    assert np.isnan(series(contrib, "train/kl_divergence")[2])

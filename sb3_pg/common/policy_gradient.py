@@ -322,6 +322,15 @@ class PolicyGradientBase(OnPolicyAlgorithm):
 
     # ------------------------------------------------------------------ train
 
+    def learn(self, *args: Any, **kwargs: Any):
+        """SB3's ``learn``, then one last dump of the logs."""
+        result = super().learn(*args, **kwargs)
+        # SB3 writes train/ values with the next iteration's rollout stats, so the last update's
+        # diagnostics would never reach the logs (one-update runs would log none)
+        if self.logger.name_to_value:
+            self.logger.dump(step=self.num_timesteps)
+        return result
+
     def train(self) -> None:
         """
         One iteration of the thesis's algorithms: policy step on the whole batch, then the

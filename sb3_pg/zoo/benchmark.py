@@ -117,14 +117,15 @@ def run_one(out: Path, spec: Spec, seed: int, n_timesteps: int | None) -> dict:
         print(f"FAILED {spec.label} seed {seed}: see {folder / 'stdout.txt'}", flush=True)
         return {}
     rows = read_progress(progress_path(folder))
-    timesteps = int(rows["time/total_timesteps"][-1])
+    timesteps = int(series(rows, "time/total_timesteps")[-1])
     # FPS as SB3 logs it: timesteps over the time inside learn() (no start-up, no env creation)
     result = dict(label=spec.label, algo=spec.algo, env=spec.env, seed=seed, timesteps=timesteps,
-                  iterations=len(rows["time/iterations"]), wall_time_s=wall_time, fps=float(rows["time/fps"][-1]),
+                  iterations=len(series(rows, "time/iterations")), wall_time_s=wall_time,
+                  fps=float(series(rows, "time/fps")[-1]),
                   command=" ".join(command[1:]))
     result_path.write_text(json.dumps(result, indent=1))
     print(f"done {spec.label} seed {seed}: {timesteps} steps in {wall_time:.0f} s, "
-          f"AverageReturn {rows['rollout/ep_rew_mean'][-1]:.1f}", flush=True)
+          f"AverageReturn {series(rows, 'rollout/ep_rew_mean')[-1]:.1f}", flush=True)
     return result
 
 
@@ -139,6 +140,20 @@ def read_progress(path: Path) -> dict[str, np.ndarray]:
         rows = list(csv.DictReader(f))
     return {key: np.array([float(row[key]) if row.get(key) not in (None, "") else np.nan for row in rows])
             for key in (rows[0] if rows else {})}
+
+
+def series(progress: dict[str, np.ndarray], key: str) -> np.ndarray:
+    """
+    :return: ``key`` per iteration k = 1..K: for ``rollout/`` and ``time/`` keys their value at
+        iteration k; for ``train/`` keys the update that followed rollout k (SB3 writes it one row
+        later, with the next rollout's stats; the last one in a final row); ``nan`` where missing
+    """
+    n_iterations = int(np.sum(~np.isnan(progress["time/iterations"])))
+    column = progress.get(key)
+    if column is None:
+        return np.full(n_iterations, np.nan)
+    values = np.asarray(column[1 : n_iterations + 1] if key.startswith("train/") else column[:n_iterations], dtype=float)
+    return np.pad(values, (0, n_iterations - len(values)), constant_values=np.nan)
 
 
 def _mean_se(values: np.ndarray) -> tuple[float, float]:
@@ -169,10 +184,10 @@ def summarize(out: Path, runs: dict[tuple[str, str], list[dict]]) -> list[dict]:
         threshold = solved_threshold(env)
         finals, reached = [], []
         for result in results:
-            average_return = result["progress"]["rollout/ep_rew_mean"]
+            average_return = series(result["progress"], "rollout/ep_rew_mean")
             finals.append(average_return[-1])
             above = np.flatnonzero(average_return > threshold) if threshold is not None else []
-            reached.append(result["progress"]["time/total_timesteps"][above[0]] if len(above) else math.nan)
+            reached.append(series(result["progress"], "time/total_timesteps")[above[0]] if len(above) else math.nan)
         final_mean, final_se = _mean_se(np.array(finals))
         solved = [not math.isnan(r) for r in reached]
         rows.append(dict(
@@ -203,13 +218,13 @@ def summarize(out: Path, runs: dict[tuple[str, str], list[dict]]) -> list[dict]:
 def _curve_matrix(results: list[dict], key: str, x_axis: str) -> tuple[np.ndarray, np.ndarray]:
     # Seeds on one x grid: iterations are shared as they are; timesteps are interpolated
     if x_axis == "iterations":
-        n = min(len(r["progress"][key]) for r in results)
-        return np.arange(1, n + 1), np.array([r["progress"][key][:n] for r in results])
-    end = min(r["progress"]["time/total_timesteps"][-1] for r in results)
+        n = min(len(series(r["progress"], key)) for r in results)
+        return np.arange(1, n + 1), np.array([series(r["progress"], key)[:n] for r in results])
+    end = min(series(r["progress"], "time/total_timesteps")[-1] for r in results)
     grid = np.linspace(0, end, 200)
     ys = []
     for r in results:
-        x, y = r["progress"]["time/total_timesteps"], r["progress"][key]
+        x, y = series(r["progress"], "time/total_timesteps"), series(r["progress"], key)
         ok = ~np.isnan(y)
         ys.append(np.interp(grid, x[ok], y[ok], left=np.nan) if ok.any() else np.full_like(grid, np.nan))
     return grid, np.array(ys)
