@@ -168,10 +168,14 @@ def test_non_finite_targets_leave_the_critic_unchanged(algo):
 def test_logs_train_diagnostics_to_tensorboard(algo, tmp_path):
     model = algo("MlpPolicy", "CartPole-v1", n_steps=64, seed=0, tensorboard_log=str(tmp_path), policy_kwargs=dict(net_arch=[8]))
     model.learn(192)
-    logged = model.logger.name_to_value
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    (events,) = tmp_path.glob("*/events.out.tfevents.*")
+    scalars = EventAccumulator(str(events)).Reload()
     for key in ["policy_loss", "value_loss", "value_loss_before", "explained_variance", "entropy", "kl_divergence", "step_size", "grad_norm"]:
-        assert f"train/{key}" in logged and math.isfinite(logged[f"train/{key}"]), key
-    assert list(tmp_path.glob("*/events.out.tfevents.*"))
+        values = [event.value for event in scalars.Scalars(f"train/{key}")]
+        # One per update, the last one included
+        assert len(values) == 3 and all(math.isfinite(v) for v in values), key
 
 
 @pytest.mark.parametrize("algo", ALGOS)
