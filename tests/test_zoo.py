@@ -227,3 +227,15 @@ def test_wheel_ships_the_yamls(tmp_path):
     shipped = {f"sb3_pg/zoo_hyperparams/{path.relative_to(hyperparams_dir())}" for path in hyperparams_dir().rglob("*.yml")}
     assert shipped and shipped <= names
     assert "sb3_pg/zoo/cli.py" in names
+
+
+def test_tensorboard_subproc_envs_and_progress_bar_flags(tmp_path):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    trained = sb3_pg("train", "--algo", "sb3pg_trpo", "--env", "CartPole-v1", "-n", "512", "-f", "logs", "-tb", "tb",
+                     "--vec-env", "subproc", "-P", "--eval-freq", "-1", "-params", "n_envs:2", "n_steps:128", cwd=tmp_path)
+    assert trained.returncode == 0, trained.stderr[-2000:]
+    assert "512/512" in trained.stdout + trained.stderr  # the progress bar's last state
+    (events,) = (tmp_path / "tb").rglob("events.out.tfevents.*")
+    scalars = EventAccumulator(str(events)).Reload()
+    assert len(scalars.Scalars("train/kl_divergence")) == 2 and len(scalars.Scalars("train/improvement_ratio")) == 2
