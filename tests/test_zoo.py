@@ -59,6 +59,9 @@ def test_default_command_trains_where_enjoy_finds_it(tmp_path):
     played = sb3_pg("enjoy", "--algo", "sb3pg_trpo", "--env", "CartPole-v0", "-f", "logs", "-n", "200", "--no-render",
                     cwd=tmp_path)
     assert played.returncode == 0, played.stderr[-2000:]
+    recorded = sb3_pg("record_video", "--algo", "sb3pg_trpo", "--env", "CartPole-v0", "-f", "logs", "-n", "50", cwd=tmp_path)
+    assert recorded.returncode == 0, recorded.stderr[-2000:]
+    assert list((tmp_path / "logs" / "sb3pg_trpo" / "CartPole-v0_1" / "videos").glob("*.mp4"))
 
 
 def test_two_workers_share_one_optuna_storage(tmp_path):
