@@ -189,6 +189,9 @@ def summarize(out: Path, runs: dict[tuple[str, str], list[dict]]) -> list[dict]:
             above = np.flatnonzero(average_return > threshold) if threshold is not None else []
             reached.append(series(result["progress"], "time/total_timesteps")[above[0]] if len(above) else math.nan)
         final_mean, final_se = _mean_se(np.array(finals))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # sb3-contrib logs no entropy
+            kl = float(np.nanmean([np.nanmean(series(r["progress"], "train/kl_divergence")) for r in results]))
         solved = [not math.isnan(r) for r in reached]
         rows.append(dict(
             label=label, env=env, seeds=len(results), final_return_mean=final_mean, final_return_se=final_se,
@@ -196,21 +199,22 @@ def summarize(out: Path, runs: dict[tuple[str, str], list[dict]]) -> list[dict]:
             timesteps_to_solve_mean=float(np.mean([r for r in reached if not math.isnan(r)])) if any(solved) else math.nan,
             timesteps=int(np.mean([r["timesteps"] for r in results])),
             wall_time_s=float(np.mean([r["wall_time_s"] for r in results])), fps=float(np.mean([r["fps"] for r in results])),
-            per_seed=" ".join(f"{v:.0f}" for v in finals),
+            per_seed=" ".join(f"{v:.0f}" for v in finals), mean_kl=kl,
         ))
     with open(out / "summary.csv", "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=list(rows[0]) if rows else ["label"])
         writer.writeheader()
         writer.writerows(rows)
     lines = ["| configuration | env | seeds | final AverageReturn (mean +- s.e.) | per seed | solved (threshold) "
-             "| timesteps to solve (mean of solved) | timesteps | wall time per run (s) | FPS |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             "| timesteps to solve (mean of solved) | timesteps | wall time per run (s) | FPS | mean KL per update |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         solved = (f"{round(r['solved_fraction'] * r['seeds'])}/{r['seeds']} (> {r['threshold']:g})"
                   if r["threshold"] is not None else "n/a")
         to_solve = f"{r['timesteps_to_solve_mean']:.0f}" if not math.isnan(r["timesteps_to_solve_mean"]) else "-"
         lines.append(f"| {r['label']} | {r['env']} | {r['seeds']} | {r['final_return_mean']:.1f} +- {r['final_return_se']:.1f} "
-                     f"| {r['per_seed']} | {solved} | {to_solve} | {r['timesteps']} | {r['wall_time_s']:.0f} | {r['fps']:.0f} |")
+                     f"| {r['per_seed']} | {solved} | {to_solve} | {r['timesteps']} | {r['wall_time_s']:.0f} | {r['fps']:.0f} "
+                     f"| {r['mean_kl']:.2g} |")
     (out / "summary.md").write_text("\n".join(lines) + "\n")
     return rows
 
