@@ -100,6 +100,10 @@ def train(argv: list[str]) -> None:
 
     from sb3_pg.zoo.experiment_manager import SB3PGExperimentManager
 
+    if "-h" in argv or "--help" in argv:
+        print("sb3-pg train adds to rl_zoo3's flags below:\n"
+              "  --experiment NAME  a thesis experiment (sets --algo, --env, -conf; `sb3-pg experiments` lists them)\n"
+              "  --progress-csv     also write every logged value, per iteration, to progress.csv in the run folder\n")
     zoo_argv, progress_csv = _train_argv(argv)
     rl_zoo3.train.ExperimentManager = functools.partial(SB3PGExperimentManager, progress_csv=progress_csv)
     _run_with_argv("train", zoo_argv, rl_zoo3.train.train)
@@ -178,7 +182,9 @@ def main(argv: list[str] | None = None) -> None:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] in ("-h", "--help"):
         print(__doc__.strip())
-        print("\ncommands:", ", ".join(COMMANDS), "(each takes rl_zoo3's flags; `sb3-pg train -h` lists them)")
+        print("\ncommands:", ", ".join(COMMANDS))
+        print("train, enjoy, record_video, record_training and the plot commands take rl_zoo3's flags "
+              "(`sb3-pg train -h`); benchmark and speed take their own (`sb3-pg benchmark -h`)")
         return
     if not argv or argv[0].startswith("-"):
         argv = ["train", *DEFAULT_TRAIN_ARGS, *argv]
