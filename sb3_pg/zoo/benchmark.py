@@ -245,17 +245,22 @@ def plot(out: Path, runs: dict[tuple[str, str], list[dict]], x_axis: str, per_se
     for env in sorted({env for _, env in runs}):
         labelled = [(label, results) for (label, e), results in runs.items() if e == env]
         keys = ["rollout/ep_rew_mean"] + [k for k in DIAGNOSTICS if any(k in r["progress"] for _, rs in labelled for r in rs)]
-        fig, axes = plt.subplots(1, len(keys), figsize=(4.2 * len(keys), 3.6), squeeze=False)
-        for ax, key in zip(axes[0], keys):
+        n_cols = min(3, len(keys))
+        n_rows = math.ceil(len(keys) / n_cols)
+        fig, axes = plt.subplots(n_rows, n_cols, figsize=(5.0 * n_cols, 3.8 * n_rows), squeeze=False)
+        for ax in axes.flat[len(keys):]:
+            ax.axis("off")
+        for ax, key in zip(axes.flat, keys):
             for label, results in labelled:
                 usable = [r for r in results if key in r["progress"]]
                 if not usable:
                     continue
                 x, ys = _curve_matrix(usable, key, x_axis)
+                counts = np.sum(~np.isnan(ys), axis=0)
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore", RuntimeWarning)  # iterations no seed has a value for yet
-                    mean = np.nanmean(ys, axis=0)
-                    se = np.nanstd(ys, axis=0, ddof=1) / np.sqrt(np.sum(~np.isnan(ys), axis=0)) if len(ys) > 1 else 0 * mean
+                    mean = np.where(counts == len(ys), np.nanmean(ys, axis=0), np.nan)  # only where every seed has one
+                    se = np.nanstd(ys, axis=0, ddof=1) / np.sqrt(counts) if len(ys) > 1 else 0 * mean
                 ax.plot(x, mean, label=f"{label} ({len(usable)})")
                 ax.fill_between(x, mean - se, mean + se, alpha=0.25)
             threshold = solved_threshold(env)
