@@ -117,3 +117,21 @@ def test_series_aligns_train_values_with_their_iteration():
     contrib = {key: value[:3] for key, value in progress.items()}
     assert series(contrib, "train/kl_divergence")[:2].tolist() == [0.1, 0.2]
     assert np.isnan(series(contrib, "train/kl_divergence")[2])
+
+
+def test_algos_times_envs_with_a_config_folder(tmp_path, monkeypatch):
+    import sb3_pg.zoo.benchmark as benchmark
+
+    (tmp_path / "conf").mkdir()
+    (tmp_path / "conf" / "trpo.yml").write_text("CartPole-v1:\n  n_timesteps: 100\n  policy: MlpPolicy\n")
+    seen = []
+    monkeypatch.setattr(benchmark, "run_one", lambda out, spec, seed, n: seen.append((spec.label, seed)))
+    with pytest.raises(UsageError, match="no finished runs"):
+        main(["--algos", "sb3pg_trpo", "trpo", "--envs", "CartPole-v1", "Pendulum-v1", "--conf-dir", str(tmp_path / "conf"),
+              "--seeds", "0", "1", "--out", str(tmp_path / "out")])
+    conf = tmp_path / "conf" / "trpo.yml"
+    labels = {label for label, _ in seen}
+    assert labels == {"sb3pg_trpo:CartPole-v1", f"trpo:CartPole-v1@{conf}", "sb3pg_trpo:Pendulum-v1", f"trpo:Pendulum-v1@{conf}"}
+    assert len(seen) == 8
+    with pytest.raises(UsageError, match="go together"):
+        main(["--algos", "trpo", "--out", str(tmp_path / "out")])

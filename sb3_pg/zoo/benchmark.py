@@ -6,8 +6,9 @@ A run is a spec and a seed. A spec is a thesis experiment name (``table4.2-cartp
 ``ALGO:ENV`` (``trpo:CartPole-v1``), optionally with a config (``@path.yml``, default: the
 algorithm's rl-zoo YAML) and hyperparameter overrides (``+gae_lambda=0.96``)::
 
-    sb3-pg benchmark --runs sb3pg_trpo:CartPole-v1@bench.yml trpo:CartPole-v1@bench_contrib.yml \\
-        --seeds 0 1 2 3 4 -n 100000 --n-jobs 2 --out docs/benchmarks/trpo_vs_contrib
+    sb3-pg benchmark --runs table4.2-cartpole fig2.6-cartpole-adam+gae_lambda=0.96 --seeds 0 1 2 --out bench
+    sb3-pg benchmark --algos sb3pg_trpo trpo --envs CartPole-v1 Pendulum-v1 \\
+        --conf-dir zoo_hyperparams/benchmark --seeds 0 1 2 3 4 -n 100000 --n-jobs 2 --out bench
 
 Each run trains with ``sb3-pg train ... --progress-csv`` in its own folder
 ``<out>/runs/<label>/<env>/seed<k>/`` (rl-zoo's monitor CSVs, ``progress.csv`` with every
@@ -296,7 +297,11 @@ def main(argv: list[str]) -> None:
     """``sb3-pg benchmark``: see the module docstring."""
     parser = argparse.ArgumentParser(prog="sb3-pg benchmark", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--runs", nargs="+", required=True, help="specs: NAME or ALGO:ENV, [@CONFIG], [+key=value...]")
+    parser.add_argument("--runs", nargs="+", default=[], help="specs: NAME or ALGO:ENV, [@CONFIG], [+key=value...]")
+    parser.add_argument("--algos", nargs="+", default=[], help="with --envs: every ALGO:ENV pair")
+    parser.add_argument("--envs", nargs="+", default=[])
+    parser.add_argument("--conf-dir", type=Path, default=None,
+                        help="with --algos: read ALGO.yml from this folder where it exists (else rl-zoo's default)")
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2, 3, 4])
     parser.add_argument("-n", "--n-timesteps", type=int, default=None, help="budget per run (default: the config's)")
     parser.add_argument("--n-jobs", type=int, default=1, help="runs in parallel (one torch thread each)")
@@ -305,7 +310,16 @@ def main(argv: list[str]) -> None:
     parser.add_argument("--per-seed", action="store_true", help="also plot each seed's curve")
     parser.add_argument("--summarize-only", action="store_true", help="do not train; summarise the finished runs")
     args = parser.parse_args(argv)
-    specs = [parse_spec(text) for text in args.runs]
+    if bool(args.algos) != bool(args.envs):
+        raise UsageError("--algos and --envs go together")
+    texts = list(args.runs)
+    for env_id in args.envs:
+        for algo in args.algos:
+            config = args.conf_dir / f"{algo}.yml" if args.conf_dir is not None else None
+            texts.append(f"{algo}:{env_id}" + (f"@{config}" if config is not None and config.is_file() else ""))
+    if not texts:
+        raise UsageError("nothing to run: give --runs, or --algos with --envs")
+    specs = [parse_spec(text) for text in texts]
     if args.n_jobs < 1:
         raise UsageError(f"--n-jobs must be >= 1, got {args.n_jobs}")
     args.out.mkdir(parents=True, exist_ok=True)
