@@ -38,6 +38,7 @@ done
 sb3-pg benchmark --out $B/trpo_vs_contrib --n-jobs $JOBS --seeds 0 1 2 3 4 -n 100000 --x-axis timesteps --runs "${RUNS[@]}"
 
 # Thesis Fig. 2.3, 3.1 and 4.3 (right): Vanilla (Algorithm 1), NPG and TRPO on
-# MountainCarContinuous-v0, Linear policy, 20 episodes per iteration; 1M-step budget each
-sb3-pg benchmark --out $B/mountaincar --n-jobs $JOBS --seeds 0 1 2 -n 1000000 --per-seed --runs \
-  alg1-mountaincar fig3.1-npg-mountaincar table4.2-mountaincar
+# MountainCarContinuous-v0, Linear policy, 20 episodes per iteration, the thesis's iterations
+# (200, 200, 100), 7 seeds as the thesis
+sb3-pg benchmark --out $B/mountaincar --n-jobs $JOBS --seeds 0 1 2 3 4 5 6 --per-seed --runs \
+  table4.2-mountaincar fig3.1-npg-mountaincar alg1-mountaincar
