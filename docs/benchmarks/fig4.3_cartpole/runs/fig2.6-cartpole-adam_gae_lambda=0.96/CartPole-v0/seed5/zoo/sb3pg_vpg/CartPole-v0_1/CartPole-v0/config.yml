@@ -1,0 +1,17 @@
+!!python/object/apply:collections.OrderedDict
+- - - gae_lambda
+    - 0.96
+  - - gamma
+    - 0.99
+  - - learning_rate
+    - 0.01
+  - - n_envs
+    - 8
+  - - n_steps
+    - 250
+  - - n_timesteps
+    - 200000
+  - - policy
+    - MlpPolicy
+  - - policy_kwargs
+    - dict(net_arch=dict(pi=[64, 64], vf=[64, 64]), activation_fn=nn.ELU)
