@@ -5,7 +5,7 @@ import torch as th
 
 from sb3_pg import NPG, TRPO
 from sb3_pg.common.natural_gradient import flat_parameters
-from tests.helpers import collect_one_rollout
+from tests.helpers import collect_one_rollout, recording_logger
 from tests.test_natural_gradient import explicit_fisher
 
 
@@ -49,10 +49,13 @@ def test_npg_kl_normalised_step_has_quadratic_kl_equal_to_target():
 @pytest.mark.parametrize("env_id", ["CartPole-v1", "Pendulum-v1"])
 def test_every_accepted_trpo_step_is_inside_the_trust_region(env_id):
     model = TRPO("MlpPolicy", env_id, n_steps=128, seed=1, target_kl=0.002, policy_kwargs=dict(net_arch=[16]))
+    logger, output = recording_logger()
+    model.set_logger(logger)
+    model.learn(6 * 128)
+    updates = [row for row in output.rows if "train/line_search_success" in row]
+    assert len(updates) == 6
     accepted = 0
-    for _ in range(6):
-        model.learn(128, reset_num_timesteps=False)
-        logs = model.logger.name_to_value
+    for logs in updates:
         if logs["train/line_search_success"]:
             accepted += 1
             assert logs["train/kl_divergence"] <= 0.002
