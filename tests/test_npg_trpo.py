@@ -5,6 +5,7 @@ import torch as th
 
 from sb3_pg import NPG, TRPO
 from sb3_pg.common.natural_gradient import flat_parameters
+from sb3_pg.common.policy_parts import actor_parameters
 from tests.helpers import collect_one_rollout, recording_logger
 from tests.test_natural_gradient import explicit_fisher
 
@@ -100,3 +101,30 @@ def test_trpo_learning_rate_is_the_critics():
 def test_bad_arguments(algo, kwargs, match):
     with pytest.raises(ValueError, match=match):
         algo("MlpPolicy", "CartPole-v1", **kwargs)
+
+
+def test_translated_settings_give_sb3_contribs_update():
+    # docs/trpo.md: with target_kl and cg_damping x action dimension (and the rest of the
+    # translation) one update of ours moves the actor where sb3-contrib's does
+    import copy
+
+    from sb3_contrib import TRPO as ContribTRPO
+
+    from sb3_pg.zoo.speed import build_pair
+
+    ours, theirs = build_pair("LunarLanderContinuous-v3", 256, [16])
+    assert ours.target_kl == pytest.approx(0.02) and ours.cg_damping == pytest.approx(0.2)
+    ours.accept_ratio = 0.0  # sb3-contrib accepts any gain
+    ours.n_critic_updates = theirs.n_critic_updates = 0
+    collect_one_rollout(ours)
+    theirs._setup_learn(10**6, None)
+    theirs.rollout_buffer = copy.deepcopy(ours.rollout_buffer)
+    assert isinstance(theirs, ContribTRPO)
+    ours.train()
+    theirs.train()
+    assert theirs.logger.name_to_value["train/is_line_search_success"] == 1.0
+    for mine, contrib in zip(actor_parameters(ours.policy), actor_parameters(theirs.policy)):
+        assert th.allclose(mine, contrib, rtol=1e-4, atol=1e-6)
+    moved = [not th.equal(p, q) for p, q in zip(actor_parameters(ours.policy), actor_parameters(build_pair(
+        "LunarLanderContinuous-v3", 256, [16])[0].policy))]
+    assert any(moved)

@@ -152,6 +152,8 @@ def test_benchmark_configs_differ_only_where_the_meaning_differs():
         action_dim = int(np.prod(space.shape)) if isinstance(space, gym.spaces.Box) else 1
         expected = {"gae_lambda": 0.95, **theirs[env_id], **translation,
                     "target_kl": theirs[env_id].get("target_kl", 0.01) * action_dim}
+        if action_dim > 1:  # the default damping is written out only where it is scaled
+            expected["cg_damping"] = theirs[env_id].get("cg_damping", 0.1) * action_dim
         assert ours[env_id].keys() == expected.keys(), env_id
         for key, value in expected.items():
             assert ours[env_id][key] == (pytest.approx(value) if isinstance(value, float) else value), (env_id, key)

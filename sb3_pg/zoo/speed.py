@@ -5,8 +5,8 @@ the ratios hold on a noisy machine.
 
 Per env: the same network and batch for all three; sb3-contrib's defaults where the
 hyperparameters mean the same (CG 15 steps, damping 0.1, Adam critic: lr 1e-3, 10 epochs of
-128-sample minibatches, 10 line-search tries) and ours translated as in docs/trpo.md (true KL =
-sb3-contrib's target_kl x action dimension, lambda-return target, normalised advantages).
+128-sample minibatches, 10 line-search tries) and ours translated as in docs/trpo.md (target_kl
+and cg_damping x action dimension, lambda-return target, normalised advantages).
 sb3-contrib's policy step is timed by running its ``train()`` once with no critic epochs on a
 copy of the weights; its critic time is the rest of its full ``train()``.
 
@@ -41,12 +41,14 @@ def _action_dim(env_id: str) -> int:
 def build_pair(env_id: str, n_steps: int, net: list[int], seed: int = 0) -> tuple[TRPO, ContribTRPO]:
     """:return: our TRPO and sb3-contrib's, same network, batch and initial weights, settings translated"""
     policy_kwargs = dict(net_arch=dict(pi=net, vf=net))
-    common = dict(n_steps=n_steps, cg_max_steps=15, cg_damping=0.1, n_critic_updates=10, batch_size=128, seed=seed,
+    common = dict(n_steps=n_steps, cg_max_steps=15, n_critic_updates=10, batch_size=128, seed=seed,
                   learning_rate=1e-3, policy_kwargs=policy_kwargs)
-    ours = TRPO("MlpPolicy", make_vec_env(env_id, n_envs=1, seed=seed), target_kl=0.01 * _action_dim(env_id),
+    # sb3-contrib's KL is per action dimension: its KL and damping x d give ours the same update
+    d = _action_dim(env_id)
+    ours = TRPO("MlpPolicy", make_vec_env(env_id, n_envs=1, seed=seed), target_kl=0.01 * d, cg_damping=0.1 * d,
                 value_fitter="adam", line_search_max_iter=10, value_target="lambda_return", normalize_advantage=True,
                 gae_lambda=0.95, **common)
-    theirs = ContribTRPO("MlpPolicy", make_vec_env(env_id, n_envs=1, seed=seed), target_kl=0.01, **common)
+    theirs = ContribTRPO("MlpPolicy", make_vec_env(env_id, n_envs=1, seed=seed), target_kl=0.01, cg_damping=0.1, **common)
     theirs.policy.load_state_dict(ours.policy.state_dict())
     return ours, theirs
 

@@ -1,7 +1,9 @@
 # sb3-pg's TRPO with the settings of benchmark/trpo.yml (sb3-contrib, rl-zoo tuned), translated
 # where the two differ (docs/trpo.md): sb3-contrib's defaults made explicit (gae_lambda 0.95,
 # normalize_advantage, 10 line-search tries), its critic (Adam minibatches on the lambda-return),
-# and target_kl as the true KL = sb3-contrib's per-dimension KL x action dimension.
+# and, for a d-dimensional Box action, target_kl and cg_damping x d: sb3-contrib's KL is the mean
+# over action dimensions of the per-dimension KL, ours the true (summed) KL, and scaling both by d
+# gives the very same update.
 # Only accept_ratio (0.1, Table 4.1) has no sb3-contrib counterpart.
 CartPole-v1:
   n_envs: 2
@@ -20,7 +22,7 @@ CartPole-v1:
   normalize_advantage: true
   line_search_max_iter: 10
 
-# 1-d action: target_kl 0.01 x 1
+# 1-d action: target_kl and cg_damping x 1
 Pendulum-v1:
   n_envs: 2
   n_timesteps: !!float 1e5
@@ -37,7 +39,7 @@ Pendulum-v1:
   normalize_advantage: true
   line_search_max_iter: 10
 
-# 2-d action: target_kl 0.01 x 2
+# 2-d action: target_kl 0.01 x 2, cg_damping 0.1 x 2
 LunarLanderContinuous-v3:
   normalize: true
   n_envs: 2
@@ -46,13 +48,14 @@ LunarLanderContinuous-v3:
   n_steps: 1024
   gae_lambda: 0.95
   n_critic_updates: 20
+  cg_damping: 0.2
   target_kl: 0.02
   value_fitter: adam
   value_target: lambda_return
   normalize_advantage: true
   line_search_max_iter: 10
 
-# 6-d action: target_kl 0.04 x 6
+# 6-d action: target_kl 0.04 x 6, cg_damping 0.1 x 6
 HalfCheetah-v5:
   normalize: true
   n_envs: 2
@@ -64,7 +67,7 @@ HalfCheetah-v5:
   gae_lambda: 0.95
   sub_sampling_factor: 1
   cg_max_steps: 25
-  cg_damping: 0.1
+  cg_damping: 0.6
   n_critic_updates: 20
   learning_rate: !!float 1e-3
   target_kl: 0.24
