@@ -1,0 +1,25 @@
+!!python/object/apply:collections.OrderedDict
+- - - gae_lambda
+    - 0.95
+  - - line_search_max_iter
+    - 10
+  - - n_critic_updates
+    - 20
+  - - n_envs
+    - 2
+  - - n_steps
+    - 1024
+  - - n_timesteps
+    - 100000.0
+  - - normalize
+    - true
+  - - normalize_advantage
+    - true
+  - - policy
+    - MlpPolicy
+  - - target_kl
+    - 0.02
+  - - value_fitter
+    - adam
+  - - value_target
+    - lambda_return
