@@ -53,7 +53,7 @@ def make_adam(params: list[th.nn.Parameter], lr: float) -> th.optim.Adam:
         return th.optim.Adam(params, lr=lr)
 
 
-def _rows(obs: PyTorchObs, indices: th.Tensor) -> PyTorchObs:
+def _rows(obs: PyTorchObs, indices: th.Tensor | slice) -> PyTorchObs:
     return {key: value[indices] for key, value in obs.items()} if isinstance(obs, dict) else obs[indices]
 
 
@@ -75,9 +75,11 @@ def fit_minibatch_adam(
     """
     n = len(targets)
     for _ in range(n_epochs):
+        # Shuffled once per epoch, so that each minibatch is a slice (a view, no gather)
         order = th.randperm(n, device=targets.device)
+        shuffled_obs, shuffled_targets = _rows(obs, order), targets[order]
         for start in range(0, n, batch_size):
-            rows = order[start : start + batch_size]
+            end = start + batch_size
             optimizer.zero_grad()
-            value_loss(policy, _rows(obs, rows), targets[rows]).backward()
+            value_loss(policy, _rows(shuffled_obs, slice(start, end)), shuffled_targets[start:end]).backward()
             optimizer.step()
