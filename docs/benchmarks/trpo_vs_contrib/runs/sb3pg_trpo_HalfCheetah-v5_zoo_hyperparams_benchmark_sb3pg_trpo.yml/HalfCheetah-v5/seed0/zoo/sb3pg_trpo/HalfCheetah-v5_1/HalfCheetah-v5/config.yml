@@ -2,7 +2,7 @@
 - - - batch_size
     - 128
   - - cg_damping
-    - 0.1
+    - 0.6
   - - cg_max_steps
     - 25
   - - gae_lambda

@@ -1,5 +1,7 @@
 !!python/object/apply:collections.OrderedDict
-- - - gae_lambda
+- - - cg_damping
+    - 0.2
+  - - gae_lambda
     - 0.95
   - - line_search_max_iter
     - 10
