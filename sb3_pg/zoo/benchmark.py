@@ -270,11 +270,7 @@ def plot(out: Path, runs: dict[tuple[str, str], list[dict]], x_axis: str, per_se
             ax.set_title(key.split("/")[1] if key != "rollout/ep_rew_mean" else f"{env}: AverageReturn", fontsize=9)
             ax.set_xlabel(x_axis)
         axes[0][0].legend(fontsize=7)
-        fig.tight_layout()
-        path = out / f"{env}_{x_axis}.png"
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-        written.append(path)
+        written.append(_save(plt, fig, out / f"{env}_{x_axis}.png"))
         if per_seed:
             fig, axes = plt.subplots(1, len(labelled), figsize=(4.2 * len(labelled), 3.4), squeeze=False, sharey=True)
             for ax, (label, results) in zip(axes[0], labelled):
@@ -285,12 +281,15 @@ def plot(out: Path, runs: dict[tuple[str, str], list[dict]], x_axis: str, per_se
                 ax.set_xlabel(x_axis)
             axes[0][0].set_ylabel("AverageReturn")
             axes[0][0].legend(fontsize=6)
-            fig.tight_layout()
-            path = out / f"{env}_{x_axis}_per_seed.png"
-            fig.savefig(path, dpi=110)
-            plt.close(fig)
-            written.append(path)
+            written.append(_save(plt, fig, out / f"{env}_{x_axis}_per_seed.png"))
     return written
+
+
+def _save(plt, fig, path: Path) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
 
 
 def main(argv: list[str]) -> None:
