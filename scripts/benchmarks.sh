@@ -42,3 +42,7 @@ sb3-pg benchmark --out $B/trpo_vs_contrib --n-jobs $JOBS --seeds 0 1 2 3 4 -n 10
 # (200, 200, 100), 7 seeds as the thesis
 sb3-pg benchmark --out $B/mountaincar --n-jobs $JOBS --seeds 0 1 2 3 4 5 6 --per-seed --runs \
   table4.2-mountaincar fig3.1-npg-mountaincar alg1-mountaincar
+
+# Thesis Table 4.3 (Experiments II): TRPO on LunarLanderContinuous, Mlp:32:elu, delta 0.01,
+# 500 iterations of 10000 steps; 2 seeds (about 20 min each on one core)
+sb3-pg benchmark --out $B/lunarlander --n-jobs $JOBS --seeds 0 1 --per-seed --runs table4.3-lunarlander
