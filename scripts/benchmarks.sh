@@ -43,6 +43,6 @@ sb3-pg benchmark --out $B/trpo_vs_contrib --n-jobs $JOBS --seeds 0 1 2 3 4 -n 10
 sb3-pg benchmark --out $B/mountaincar --n-jobs $JOBS --seeds 0 1 2 3 4 5 6 --per-seed --runs \
   table4.2-mountaincar fig3.1-npg-mountaincar alg1-mountaincar
 
-# Thesis Table 4.3 (Experiments II): TRPO on LunarLanderContinuous, Mlp:32:elu, delta 0.01,
-# 500 iterations of 10000 steps; 2 seeds (about 20 min each on one core)
-sb3-pg benchmark --out $B/lunarlander --n-jobs $JOBS --seeds 0 1 --per-seed --runs table4.3-lunarlander
+# Thesis Tables 4.2 and 4.3: TRPO on LunarLanderContinuous, 500 iterations of 10000 steps:
+# Mlp:100-50-25:elu with delta 0.001 (gamma 0.98, lambda 0.99) vs Mlp:32:elu with delta 0.01; 2 seeds
+sb3-pg benchmark --out $B/lunarlander --n-jobs $JOBS --seeds 0 1 --per-seed --runs table4.3-lunarlander table4.2-lunarlander
