@@ -1,0 +1,17 @@
+!!python/object/apply:collections.OrderedDict
+- - - gae_lambda
+    - 0.99
+  - - gamma
+    - 0.98
+  - - n_envs
+    - 16
+  - - n_steps
+    - 625
+  - - n_timesteps
+    - 5000000.0
+  - - policy
+    - MlpPolicy
+  - - policy_kwargs
+    - dict(net_arch=dict(pi=[100, 50, 25], vf=[100, 50, 25]), activation_fn=nn.ELU)
+  - - target_kl
+    - 0.001
