@@ -20,6 +20,7 @@ import argparse
 import runpy
 import sys
 from collections.abc import Callable
+from pathlib import Path
 
 from sb3_pg.zoo import register
 from sb3_pg.zoo.config import EXPERIMENTS, UsageError, closest, experiment
@@ -76,8 +77,6 @@ def _train_argv(argv: list[str]) -> tuple[list[str], bool]:
     _check_env(known.env or "CartPole-v1", known.gym_packages)
     conf = known.conf_file
     if conf is not None and conf.endswith((".yml", ".yaml", ".py")):
-        from pathlib import Path
-
         if not Path(conf).is_file():
             raise UsageError(f"config file {conf!r} not found")
     rebuilt = list(rest)
