@@ -51,9 +51,10 @@ class SB3PGExperimentManager(ExperimentManager):
             hyperparams, saved_hyperparams = super().read_hyperparameters()
         except ValueError as error:  # no entry for this env in the YAML
             raise UsageError(str(error)) from error
-        for key in hyperparams:
-            source = "-params" if key in (self.custom_hyperparams or {}) else self.config
-            check_hyperparameters({key: None}, self.algo, ALGOS[self.algo], where=source)
+        from_params = self.custom_hyperparams or {}
+        from_config = {key: value for key, value in hyperparams.items() if key not in from_params}
+        check_hyperparameters(from_config, self.algo, ALGOS[self.algo], where=self.config)
+        check_hyperparameters(from_params, self.algo, ALGOS[self.algo], where="-params")
         return hyperparams, saved_hyperparams
 
     def setup_experiment(self):
