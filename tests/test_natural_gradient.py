@@ -1,11 +1,12 @@
 """Shared maths against independent computations: explicit Fisher, linalg.solve, KL bounds."""
 
 import gymnasium as gym
+import numpy as np
 import pytest
 import torch as th
-from stable_baselines3.common.policies import ActorCriticPolicy
+from stable_baselines3.common.policies import ActorCriticCnnPolicy, ActorCriticPolicy, MultiInputActorCriticPolicy
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from stable_baselines3.common.utils import FloatSchedule
-from torch.nn.utils.stateless import _reparametrize_module
 
 from sb3_pg.common.natural_gradient import (
     FisherVectorProduct,
@@ -16,6 +17,7 @@ from sb3_pg.common.natural_gradient import (
     flat_parameters,
 )
 from sb3_pg.common.policy_parts import actor_parameters, critic_parameters, distribution_inputs, kl_per_state, torch_distribution
+from tests.oracles import closed_form_kl, fisher_oracle
 
 ACTION_SPACES = {
     "categorical": (gym.spaces.Discrete(3), False),
@@ -39,21 +41,9 @@ def tiny_policy(action_space, use_sde=False, seed=0):
 
 
 def explicit_fisher(policy, params, obs):
-    """Hessian of the mean KL at theta_old, by torch.autograd.functional.hessian."""
-    with th.no_grad():
-        old = torch_distribution(policy, distribution_inputs(policy, obs))
+    """The Fisher matrix of ``params`` from the independent oracle (tests/oracles.py)."""
     names = {id(p): name for name, p in policy.named_parameters()}
-
-    def mean_kl(flat):
-        pieces, offset = {}, 0
-        for p in params:
-            pieces[names[id(p)]] = flat[offset : offset + p.numel()].view_as(p)
-            offset += p.numel()
-        with _reparametrize_module(policy, pieces):
-            new = torch_distribution(policy, distribution_inputs(policy, obs))
-        return kl_per_state(old, new).mean()
-
-    return th.autograd.functional.hessian(mean_kl, flat_parameters(params))
+    return fisher_oracle(policy, [names[id(p)] for p in params], obs)[1]
 
 
 @pytest.mark.parametrize("name", list(ACTION_SPACES))
@@ -181,3 +171,100 @@ def test_assign_flat_parameters_checks_size():
     params = actor_parameters(tiny_policy(gym.spaces.Discrete(3)))
     with pytest.raises(ValueError, match="elements"):
         assign_flat_parameters(params, th.zeros(3))
+
+
+class MlpTrunk(BaseFeaturesExtractor):
+    """A features extractor with weights, for the shared and separate trunk cases."""
+
+    def __init__(self, observation_space, features_dim=5):
+        super().__init__(observation_space, features_dim=features_dim)
+        self.net = th.nn.Sequential(th.nn.Linear(observation_space.shape[0], features_dim), th.nn.Tanh())
+
+    def forward(self, obs):
+        return self.net(obs)
+
+
+IMAGE_SPACE = gym.spaces.Box(0, 255, (1, 36, 36), dtype=np.uint8)  # NatureCNN's smallest input
+
+
+def _policy_with_trunk(kind, action_space, seed=0):
+    th.manual_seed(seed)
+    if kind == "cnn":
+        return ActorCriticCnnPolicy(IMAGE_SPACE, action_space, FloatSchedule(1e-3), net_arch=[],
+                                    features_extractor_kwargs=dict(features_dim=4))
+    if kind == "multi_input":
+        space = gym.spaces.Dict({"image": IMAGE_SPACE, "vector": gym.spaces.Box(-1, 1, (3,))})
+        return MultiInputActorCriticPolicy(space, action_space, FloatSchedule(1e-3), net_arch=[4],
+                                           features_extractor_kwargs=dict(cnn_output_dim=4))
+    return ActorCriticPolicy(gym.spaces.Box(-1, 1, (3,)), action_space, FloatSchedule(1e-3), net_arch=[4],
+                             features_extractor_class=MlpTrunk, share_features_extractor=kind == "shared_trunk")
+
+
+def _observations(policy, n, seed=0):
+    gen = th.Generator().manual_seed(seed)
+
+    def sample(space):
+        if isinstance(space, gym.spaces.Box) and space.dtype == np.uint8:
+            return th.randint(0, 256, (n, *space.shape), generator=gen).float()
+        return th.rand((n, *space.shape), generator=gen) * 2 - 1
+
+    space = policy.observation_space
+    return {key: sample(sub) for key, sub in space.spaces.items()} if isinstance(space, gym.spaces.Dict) else sample(space)
+
+
+@pytest.mark.parametrize("kind", ["cnn", "multi_input", "shared_trunk", "separate_trunk"])
+@pytest.mark.parametrize("action_space", [gym.spaces.Discrete(3), gym.spaces.Box(-1, 1, (2,))], ids=["discrete", "box"])
+def test_fisher_vector_product_with_a_trunk_equals_the_oracle(kind, action_space):
+    policy = _policy_with_trunk(kind, action_space)
+    obs = _observations(policy, 5)
+    params = actor_parameters(policy)
+    trunk = list(policy.pi_features_extractor.parameters())
+    assert trunk and all(any(p is q for q in params) for p in trunk)
+    before = {name: (p, p.detach().clone()) for name, p in policy.named_parameters()}
+    fvp = FisherVectorProduct(policy, params, obs, damping=0.0)
+    names = {id(p): name for name, p in policy.named_parameters()}
+    oracle, _ = fisher_oracle(policy, [names[id(p)] for p in params], obs)
+    gen = th.Generator().manual_seed(1)
+    for _ in range(3):
+        v = th.randn(sum(p.numel() for p in params), generator=gen)
+        expected = oracle(v)
+        got = fvp(v)
+        assert expected.norm() > 1e-3
+        th.testing.assert_close(got, expected, atol=1e-5 * float(expected.abs().max()), rtol=1e-3)
+        # The trunk's block of F v is not zero: the products reach the extractor's weights
+        trunk_slice = slice(0, sum(p.numel() for p in trunk))
+        assert got[trunk_slice].abs().max() > 0
+    # The products leave the policy holding its own Parameters, unchanged and trainable
+    for name, p in policy.named_parameters():
+        original, value = before[name]
+        assert p is original and isinstance(p, th.nn.Parameter) and p.requires_grad
+        assert th.equal(p.detach(), value)
+
+
+@pytest.mark.parametrize("kind", ["cnn", "multi_input", "shared_trunk", "separate_trunk"])
+def test_actor_parameters_are_exactly_what_the_distribution_depends_on(kind):
+    policy = _policy_with_trunk(kind, gym.spaces.Box(-1, 1, (2,)))
+    obs = _observations(policy, 3)
+    distribution = policy.get_distribution(obs).distribution
+    output = distribution.loc.sum() + distribution.scale.sum()
+    named = list(policy.named_parameters())
+    grads = th.autograd.grad(output, [p for _, p in named], allow_unused=True)
+    depends = {id(p) for (_, p), g in zip(named, grads) if g is not None and g.abs().sum() > 0}
+    assert {id(p) for p in actor_parameters(policy)} == depends
+    # ... and the critic's are the rest
+    assert {id(p) for p in critic_parameters(policy)} == {id(p) for _, p in named} - depends
+
+
+@pytest.mark.parametrize("name", list(ACTION_SPACES))
+def test_kl_per_state_equals_the_closed_form(name):
+    action_space, use_sde = ACTION_SPACES[name]
+    policy = tiny_policy(action_space, use_sde)
+    obs = th.randn(6, 3)
+    with th.no_grad():
+        old = torch_distribution(policy, distribution_inputs(policy, obs))
+        for p in actor_parameters(policy):
+            p.add_(0.2 * th.randn_like(p))
+        new = torch_distribution(policy, distribution_inputs(policy, obs))
+    expected = closed_form_kl(old, new)
+    assert expected.shape == (6,) and expected.min() > 0
+    th.testing.assert_close(kl_per_state(old, new), expected, rtol=1e-4, atol=1e-7)

@@ -13,7 +13,7 @@ from stable_baselines3.common.type_aliases import PyTorchObs
 from torch import nn
 from torch.func import functional_call, jvp, vjp
 
-from sb3_pg.common.policy_parts import distribution_inputs, kl_per_state, torch_distribution
+from sb3_pg.common.policy_parts import ActorModule, kl_per_state, torch_distribution
 
 
 def flat_grad(output: th.Tensor, params: Sequence[nn.Parameter], retain_graph: bool = False) -> th.Tensor:
@@ -107,17 +107,6 @@ def conjugate_gradient(
     return ConjugateGradientResult(x, float(residual_sq.sqrt()), iterations)
 
 
-class _DistributionInputs(nn.Module):
-    """Exposes :func:`distribution_inputs` as ``forward`` so that ``torch.func`` can call it."""
-
-    def __init__(self, policy: ActorCriticPolicy):
-        super().__init__()
-        self.policy = policy
-
-    def forward(self, obs: PyTorchObs) -> tuple[th.Tensor, ...]:
-        return distribution_inputs(self.policy, obs)
-
-
 class FisherVectorProduct:
     """
     ``v -> (F + damping I) v``, with ``F`` the Hessian of the mean KL divergence
@@ -139,7 +128,8 @@ class FisherVectorProduct:
     def __init__(self, policy: ActorCriticPolicy, params: Sequence[nn.Parameter], obs: PyTorchObs, damping: float = 0.0):
         self.damping = damping
         self.n_calls = 0
-        module = _DistributionInputs(policy)
+        # Each actor part once and nothing of the critic (see ActorModule)
+        module = ActorModule(policy)
         names = {id(p): name for name, p in module.named_parameters()}
         self._names = [names[id(p)] for p in params]
         self._shapes = [p.shape for p in params]

@@ -28,7 +28,7 @@ def _unique_parameters(modules: Sequence[nn.Module | nn.Parameter], exclude: set
 
 def actor_parameters(policy: ActorCriticPolicy) -> list[nn.Parameter]:
     """
-    Parameters that define the action distribution.
+    Parameters that define the action distribution: those of :class:`ActorModule`.
 
     A features extractor shared with the critic belongs to the actor: the critic fit must
     not move what the policy outputs.
@@ -36,11 +36,7 @@ def actor_parameters(policy: ActorCriticPolicy) -> list[nn.Parameter]:
     :param policy: The actor-critic policy
     :return: The actor's parameters, each once, in a fixed order
     """
-    modules: list[nn.Module | nn.Parameter] = [policy.pi_features_extractor, policy.mlp_extractor.policy_net, policy.action_net]
-    log_std = getattr(policy, "log_std", None)
-    if isinstance(log_std, nn.Parameter):
-        modules.append(log_std)
-    return _unique_parameters(modules)
+    return list(ActorModule(policy).parameters())
 
 
 def critic_parameters(policy: ActorCriticPolicy) -> list[nn.Parameter]:
@@ -80,25 +76,61 @@ def predict_values_for_fit(policy: ActorCriticPolicy, obs: PyTorchObs) -> th.Ten
     return policy.value_net(policy.mlp_extractor.forward_critic(features)).flatten()
 
 
+class ActorModule(nn.Module):
+    """
+    The actor of an ``ActorCriticPolicy`` as one module that holds each of its parts once and
+    nothing of the critic: the features extractor the actor reads, ``mlp_extractor.policy_net``,
+    ``action_net`` and, for Gaussian actions, ``log_std``. Its parameters are the policy's own
+    ``nn.Parameter`` objects (no copies).
+
+    SB3 registers a shared features extractor under two names (``features_extractor`` and
+    ``pi_features_extractor``). ``torch.func.functional_call`` over a module in which one
+    submodule is reachable by two paths puts the wrong tensors back when it restores the
+    originals, so ``torch.func`` is given this module, never the policy.
+
+    :param policy: The actor-critic policy
+    """
+
+    def __init__(self, policy: ActorCriticPolicy):
+        super().__init__()
+        self.features_extractor = policy.pi_features_extractor
+        self.policy_net = policy.mlp_extractor.policy_net
+        self.action_net = policy.action_net
+        # A Parameter, or a plain tensor while torch.func substitutes the policy's own
+        log_std = getattr(policy, "log_std", None)
+        self.log_std = log_std if isinstance(log_std, th.Tensor) else None
+        # Plain attributes, not submodules: the policy would bring the critic along
+        self.__dict__["_policy"] = policy
+
+    def forward(self, obs: PyTorchObs) -> tuple[th.Tensor, ...]:
+        """
+        :param obs: Observations
+        :return: The tensors that ``policy.action_dist.proba_distribution`` takes, in its
+            argument order: logits for Categorical, MultiCategorical and Bernoulli;
+            ``(mean, log_std)`` for a diagonal Gaussian; ``(mean, log_std, latent_sde)`` for gSDE
+        """
+        policy = self._policy
+        features = _features(policy, obs, self.features_extractor)
+        # forward_actor runs through self.policy_net: the same module object
+        latent_pi = policy.mlp_extractor.forward_actor(features)
+        mean_actions = self.action_net(latent_pi)
+        # log_std is read from this module, where torch.func substitutes it
+        if isinstance(policy.action_dist, StateDependentNoiseDistribution):
+            return (mean_actions, self.log_std, latent_pi)
+        if isinstance(policy.action_dist, DiagGaussianDistribution):
+            return (mean_actions, self.log_std)
+        return (mean_actions,)
+
+
 def distribution_inputs(policy: ActorCriticPolicy, obs: PyTorchObs) -> tuple[th.Tensor, ...]:
     """
-    The tensors that ``policy.action_dist.proba_distribution`` takes, in its argument order:
-    logits for Categorical, MultiCategorical and Bernoulli; ``(mean, log_std)`` for a diagonal
-    Gaussian; ``(mean, log_std, latent_sde)`` for gSDE.
+    The tensors that ``policy.action_dist.proba_distribution`` takes (see :class:`ActorModule`).
 
     :param policy: The actor-critic policy
     :param obs: Observations
     :return: Tuple of tensors
     """
-    features = _features(policy, obs, policy.pi_features_extractor)
-    latent_pi = policy.mlp_extractor.forward_actor(features)
-    mean_actions = policy.action_net(latent_pi)
-    # Decided by the distribution's type: under torch.func, ``policy.log_std`` is a plain tensor
-    if isinstance(policy.action_dist, StateDependentNoiseDistribution):
-        return (mean_actions, policy.log_std, latent_pi)
-    if isinstance(policy.action_dist, DiagGaussianDistribution):
-        return (mean_actions, policy.log_std)
-    return (mean_actions,)
+    return ActorModule(policy)(obs)
 
 
 def torch_distribution(policy: ActorCriticPolicy, inputs: Sequence[th.Tensor]) -> th.distributions.Distribution | list:
