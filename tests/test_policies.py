@@ -1,0 +1,136 @@
+"""Every SB3 policy class with every algorithm: images, dicts, custom extractors, shared or not."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch as th
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+
+from sb3_pg import NPG, TRPO, VanillaPG
+from sb3_pg.common.policy_parts import actor_parameters, critic_parameters
+
+ALGOS = [VanillaPG, NPG, TRPO]
+IMAGE = gym.spaces.Box(0, 255, (36, 36, 1), dtype=np.uint8)  # NatureCNN's smallest input, channel last
+
+
+class SideEnv(gym.Env):
+    """
+    A bright square on the left or the right half of an image (and, in the Dict variant, a
+    vector of noise beside it). Discrete actions: reward 1 for naming the side. Box actions:
+    reward ``-(a - side)^2``. 8 steps an episode.
+    """
+
+    def __init__(self, action_space, dict_obs=False, vector_only=False):
+        self.action_space = action_space
+        self.dict_obs, self.vector_only = dict_obs, vector_only
+        if vector_only:
+            self.observation_space = gym.spaces.Box(-1, 1, (4,), dtype=np.float32)
+        elif dict_obs:
+            self.observation_space = gym.spaces.Dict({"image": IMAGE, "vector": gym.spaces.Box(-1, 1, (3,), dtype=np.float32)})
+        else:
+            self.observation_space = IMAGE
+
+    def _obs(self):
+        self.side = int(self.np_random.integers(2))
+        if self.vector_only:
+            return np.array([2.0 * self.side - 1, *self.np_random.uniform(-1, 1, 3)], dtype=np.float32)
+        image = np.zeros(IMAGE.shape, dtype=np.uint8)
+        row, col = self.np_random.integers(0, 26), self.np_random.integers(0, 8) + 18 * self.side
+        image[row : row + 10, col : col + 10] = 255
+        if self.dict_obs:
+            return {"image": image, "vector": self.np_random.uniform(-1, 1, 3).astype(np.float32)}
+        return image
+
+    def reset(self, seed=None, options=None):
+        super().reset(seed=seed)
+        self.t = 0
+        return self._obs(), {}
+
+    def step(self, action):
+        if isinstance(self.action_space, gym.spaces.Discrete):
+            reward = float(int(action) == self.side)
+        else:
+            reward = -float((np.asarray(action).reshape(-1)[0] - (2 * self.side - 1)) ** 2)
+        self.t += 1
+        return self._obs(), reward, False, self.t >= 8, {}
+
+
+class Trunk(BaseFeaturesExtractor):
+    """A custom features extractor with weights."""
+
+    def __init__(self, observation_space, features_dim=8):
+        super().__init__(observation_space, features_dim=features_dim)
+        self.net = th.nn.Sequential(th.nn.Linear(observation_space.shape[0], features_dim), th.nn.Tanh())
+
+    def forward(self, obs):
+        return self.net(obs)
+
+
+POLICIES = {
+    "mlp": ("MlpPolicy", dict(vector_only=True), dict(net_arch=[8])),
+    "cnn": ("CnnPolicy", {}, dict(net_arch=[], features_extractor_kwargs=dict(features_dim=8))),
+    "cnn_separate": ("CnnPolicy", {}, dict(net_arch=[], share_features_extractor=False, features_extractor_kwargs=dict(features_dim=8))),
+    "multi_input": ("MultiInputPolicy", dict(dict_obs=True), dict(net_arch=[8], features_extractor_kwargs=dict(cnn_output_dim=8))),
+    "custom_shared": ("MlpPolicy", dict(vector_only=True), dict(net_arch=[8], features_extractor_class=Trunk)),
+    "custom_separate": ("MlpPolicy", dict(vector_only=True), dict(net_arch=[8], features_extractor_class=Trunk, share_features_extractor=False)),
+}
+ACTIONS = {
+    "discrete": (gym.spaces.Discrete(2), {}),
+    "box": (gym.spaces.Box(-1, 1, (1,), dtype=np.float32), {}),
+    "gsde": (gym.spaces.Box(-1, 1, (1,), dtype=np.float32), dict(use_sde=True, sde_sample_freq=4)),
+}
+
+
+def _snapshot(module):
+    return {name: (p, p.detach().clone()) for name, p in module.named_parameters()}
+
+
+@pytest.mark.parametrize("algo", ALGOS)
+@pytest.mark.parametrize("policy_name", list(POLICIES))
+@pytest.mark.parametrize("action_name", list(ACTIONS))
+def test_every_policy_trains_keeps_its_parameters_and_moves_its_trunk(algo, policy_name, action_name):
+    policy, env_kwargs, policy_kwargs = POLICIES[policy_name]
+    action_space, algo_kwargs = ACTIONS[action_name]
+    extra = dict(target_kl=0.05) if algo is not VanillaPG else {}
+    model = algo(policy, SideEnv(action_space, **env_kwargs), n_steps=32, seed=0, policy_kwargs=policy_kwargs,
+                 **algo_kwargs, **extra)
+    before = _snapshot(model.policy)
+    model.learn(3 * 32)
+    assert model._n_updates == 3
+    after = dict(model.policy.named_parameters())
+    assert after.keys() == before.keys()
+    for name, (param, value) in before.items():
+        # The same Parameter objects, still trainable: nothing was swapped for a detached copy
+        assert after[name] is param and isinstance(param, th.nn.Parameter) and param.requires_grad, name
+        assert th.isfinite(param).all(), name
+    value_of = {id(param): value for param, value in before.values()}
+    trunk = list(model.policy.pi_features_extractor.named_parameters())
+    moved = {name: not th.equal(p.detach(), value_of[id(p)]) for name, p in trunk}
+    if trunk:
+        # The actor's step moves the trunk the actor reads
+        assert all(moved.values()), moved
+    if not model.policy.share_features_extractor:
+        vf = list(model.policy.vf_features_extractor.parameters())
+        # The critic's own extractor moves by the value fit, and is not the actor's
+        assert vf and all(not th.equal(p.detach(), value_of[id(p)]) for p in vf)
+        assert not {id(p) for p in vf} & {id(p) for p in actor_parameters(model.policy)}
+    assert {id(p) for p in actor_parameters(model.policy)} | {id(p) for p in critic_parameters(model.policy)} == {
+        id(p) for p in model.policy.parameters()
+    }
+
+
+@pytest.mark.parametrize("algo", [NPG, TRPO])
+def test_cnn_policy_learns_what_the_image_shows(algo):
+    # Chance is 4 per 8-step episode; a policy that reads the square's side gets 8
+    env = SideEnv(gym.spaces.Discrete(2))
+    kwargs = dict(target_kl=0.02) if algo is TRPO else dict(target_kl=0.02)
+    model = algo("CnnPolicy", env, n_steps=256, seed=0, gamma=0.9,
+                 policy_kwargs=dict(net_arch=[], features_extractor_kwargs=dict(features_dim=16)), **kwargs)
+    model.learn(4096)
+    rewards = []
+    obs, _ = env.reset(seed=123)
+    for _ in range(200):
+        action, _ = model.predict(obs, deterministic=True)
+        obs, reward, _, _, _ = env.step(action)
+        rewards.append(reward)
+    assert np.mean(rewards) > 0.9
