@@ -134,3 +134,34 @@ def test_cnn_policy_learns_what_the_image_shows(algo):
         obs, reward, _, _, _ = env.step(action)
         rewards.append(reward)
     assert np.mean(rewards) > 0.9
+
+
+def test_trpo_update_with_cnn_policy_equals_sb3_contribs():
+    # The MLP comparison of tests/test_npg_trpo.py with a CNN trunk shared by actor and critic:
+    # the settings translated as docs/trpo.md says (Discrete actions: no KL scaling)
+    import copy
+
+    from sb3_contrib import TRPO as ContribTRPO
+
+    policy_kwargs = dict(net_arch=[], features_extractor_kwargs=dict(features_dim=8))
+    common = dict(n_steps=128, cg_max_steps=15, cg_damping=0.1, target_kl=0.01, batch_size=128, seed=0,
+                  learning_rate=1e-3, policy_kwargs=policy_kwargs)
+    ours = TRPO("CnnPolicy", SideEnv(gym.spaces.Discrete(2)), value_fitter="adam", line_search_max_iter=10,
+                value_target="lambda_return", normalize_advantage=True, gae_lambda=0.95, **common)
+    theirs = ContribTRPO("CnnPolicy", SideEnv(gym.spaces.Discrete(2)), **common)
+    theirs.policy.load_state_dict(ours.policy.state_dict())
+    ours.accept_ratio = 0.0  # sb3-contrib accepts any gain
+    ours.n_critic_updates = theirs.n_critic_updates = 0
+    ours._setup_learn(10**6, None)
+    ours.collect_rollouts(ours.env, ours._init_callback(None), ours.rollout_buffer, ours.n_steps)
+    theirs._setup_learn(10**6, None)
+    theirs.rollout_buffer = copy.deepcopy(ours.rollout_buffer)
+    start = [p.detach().clone() for p in actor_parameters(ours.policy)]
+    ours.train()
+    theirs.train()
+    assert theirs.logger.name_to_value["train/is_line_search_success"] == 1.0
+    trunk = {id(p) for p in ours.policy.features_extractor.parameters()}
+    for mine, contrib, before in zip(actor_parameters(ours.policy), actor_parameters(theirs.policy), start, strict=True):
+        assert th.allclose(mine, contrib, rtol=1e-4, atol=1e-6)
+        if id(mine) in trunk:
+            assert not th.equal(mine.detach(), before)  # both moved the CNN
