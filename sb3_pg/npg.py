@@ -6,7 +6,7 @@ from typing import Any, TypeVar
 import torch as th
 from stable_baselines3.common.buffers import RolloutBuffer
 from stable_baselines3.common.policies import ActorCriticPolicy
-from stable_baselines3.common.type_aliases import GymEnv, PyTorchObs, Schedule
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, PyTorchObs, Schedule
 
 from sb3_pg.common.natural_gradient import (
     ConjugateGradientResult,
@@ -55,7 +55,8 @@ class NPG(PolicyGradientBase):
         state; the gradient and every loss use the whole batch
     :param value_target: ``"discounted_return"`` (thesis ``R^gamma``) or ``"lambda_return"`` (SB3)
     :param value_fitter: ``"lbfgs"`` (full batch, thesis) or ``"adam"`` (minibatches)
-    :param critic_learning_rate: Learning rate of the value fitter; ``None``: 1.0 for L-BFGS, 1e-3 for Adam
+    :param critic_learning_rate: Learning rate of the Adam critic fit (``value_fitter="adam"``); ``None``:
+        1e-3. The L-BFGS fit takes none: giving one with ``value_fitter="lbfgs"`` is a ``ValueError``
     :param n_critic_updates: L-BFGS iterations, or Adam epochs, per iteration
     :param batch_size: Minibatch size of the Adam value fit
     :param step_schedule: ``"harmonic"`` (thesis: ``alpha_k = beta / (floor(k / delta) + 1)``) or ``"constant"``
@@ -147,6 +148,11 @@ class NPG(PolicyGradientBase):
             _init_setup_model=_init_setup_model,
         )
 
+    def _setup_model(self) -> None:
+        super()._setup_model()
+        # SB3's policy builds an optimizer over all its parameters; the natural step needs none
+        del self.policy.optimizer
+
     def _natural_direction(self, batch: PolicyBatch) -> tuple[FisherVectorProduct, ConjugateGradientResult]:
         """Solve ``(F + cg_damping I) x = g`` by conjugate gradient (Algorithm 3 line 6)."""
         fisher_vector_product = FisherVectorProduct(
@@ -182,9 +188,9 @@ class NPG(PolicyGradientBase):
     def learn(
         self: SelfNPG,
         total_timesteps: int,
-        callback: Any = None,
-        log_interval: int = 1,
-        tb_log_name: str = "NPG",
+        callback: MaybeCallback = None,
+        log_interval: int | None = 1,
+        tb_log_name: str = "sb3pg_NPG",
         reset_num_timesteps: bool = True,
         progress_bar: bool = False,
     ) -> SelfNPG:

@@ -5,11 +5,11 @@ from typing import Any, TypeVar
 import torch as th
 from stable_baselines3.common.buffers import RolloutBuffer
 from stable_baselines3.common.policies import ActorCriticPolicy
-from stable_baselines3.common.type_aliases import GymEnv, Schedule
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
+from stable_baselines3.common.utils import FloatSchedule
 
 from sb3_pg.common.natural_gradient import FisherVectorProduct, backtracking_line_search
-from sb3_pg.common.policy_gradient import PolicyBatch
-from sb3_pg.common.schedules import validate_step_size
+from sb3_pg.common.policy_gradient import ADAM_CRITIC_LEARNING_RATE, PolicyBatch
 from sb3_pg.common.validation import check_positive_int, check_unit_interval
 from sb3_pg.npg import NPG
 
@@ -30,9 +30,10 @@ class TRPO(NPG):
 
     :param policy: The policy model to use (MlpPolicy, CnnPolicy, MultiInputPolicy, ...)
     :param env: The environment to learn from (if registered in Gym, can be str)
-    :param learning_rate: Learning rate of the value fitter, float or schedule (as in
-        sb3-contrib's TRPO, whose policy step has no learning rate); ``None``: 1.0 for L-BFGS,
-        1e-3 for Adam
+    :param learning_rate: Learning rate of the Adam critic fit (``value_fitter="adam"``), float or
+        schedule, as in sb3-contrib's TRPO, whose policy step has no learning rate; ``None``: 1e-3.
+        The default L-BFGS fit takes none (its strong-Wolfe line search chooses each step): giving
+        one with ``value_fitter="lbfgs"`` is a ``ValueError`` that says to set ``value_fitter="adam"``
     :param n_steps: Number of steps to run for each environment per update; ignored when
         ``batch_episodes`` is set
     :param batch_episodes: If set, each batch is exactly this many complete episodes
@@ -103,8 +104,6 @@ class TRPO(NPG):
     ):
         if target_kl is None:
             raise ValueError("target_kl must be a finite number > 0, got None")
-        if learning_rate is not None:
-            validate_step_size("learning_rate", learning_rate)
         check_unit_interval("line_search_shrinking_factor", line_search_shrinking_factor, open_interval=True)
         check_unit_interval("accept_ratio", accept_ratio, open_interval=True)
         check_positive_int("line_search_max_iter", line_search_max_iter)
@@ -114,8 +113,8 @@ class TRPO(NPG):
         super().__init__(
             policy,
             env,
-            # The policy step has no step-size schedule: the trust region sets it
-            learning_rate=1.0,
+            # The critic's (see _learning_rate_sets_policy_step): the trust region sets the policy step
+            learning_rate=learning_rate,
             n_steps=n_steps,
             batch_episodes=batch_episodes,
             gamma=gamma,
@@ -128,7 +127,6 @@ class TRPO(NPG):
             sub_sampling_factor=sub_sampling_factor,
             value_target=value_target,
             value_fitter=value_fitter,
-            critic_learning_rate=learning_rate,
             n_critic_updates=n_critic_updates,
             batch_size=batch_size,
             step_schedule="constant",
@@ -145,12 +143,22 @@ class TRPO(NPG):
             _init_setup_model=_init_setup_model,
         )
 
+    _learning_rate_sets_policy_step = False
+    _LINE_SEARCH_LOGS = ("step_size", "surrogate_improvement", "expected_improvement", "improvement_ratio", "line_search_success")
+
+    def _setup_lr_schedule(self) -> None:
+        # SB3's policy needs a schedule to build; the Adam critic's when there is one
+        self.lr_schedule = FloatSchedule(ADAM_CRITIC_LEARNING_RATE if self.learning_rate is None else self.learning_rate)
+
     def _step_along(
         self, batch: PolicyBatch, direction: th.Tensor, fisher_vector_product: FisherVectorProduct, step_size: float
     ) -> dict[str, Any]:
         """Algorithm 5 lines 6-7: the KL-scaled step, shortened by Algorithm 4's line search."""
         assert self.target_kl is not None
         scale = self._kl_normalised_scale(direction, fisher_vector_product, self.target_kl)
+        if scale == 0.0:
+            # No curvature along x (e.g. all advantages zero): no step, and no search to succeed
+            return {**dict.fromkeys(self._LINE_SEARCH_LOGS, 0.0), "line_search_backtracks": 0}
         with th.no_grad():
             result = backtracking_line_search(
                 batch.params,
@@ -175,9 +183,9 @@ class TRPO(NPG):
     def learn(
         self: SelfTRPO,
         total_timesteps: int,
-        callback: Any = None,
-        log_interval: int = 1,
-        tb_log_name: str = "TRPO",
+        callback: MaybeCallback = None,
+        log_interval: int | None = 1,
+        tb_log_name: str = "sb3pg_TRPO",
         reset_num_timesteps: bool = True,
         progress_bar: bool = False,
     ) -> SelfTRPO:

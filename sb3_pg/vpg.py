@@ -5,7 +5,7 @@ from typing import Any, TypeVar
 import torch as th
 from stable_baselines3.common.buffers import RolloutBuffer
 from stable_baselines3.common.policies import ActorCriticPolicy
-from stable_baselines3.common.type_aliases import GymEnv, Schedule
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.common.utils import update_learning_rate
 
 from sb3_pg.common.policy_gradient import PolicyBatch, PolicyGradientBase
@@ -37,7 +37,8 @@ class VanillaPG(PolicyGradientBase):
     :param max_grad_norm: If set, clip the policy gradient to this norm (not in the thesis)
     :param value_target: ``"discounted_return"`` (thesis ``R^gamma``) or ``"lambda_return"`` (SB3)
     :param value_fitter: ``"lbfgs"`` (full batch, thesis) or ``"adam"`` (minibatches)
-    :param critic_learning_rate: Learning rate of the value fitter; ``None``: 1.0 for L-BFGS, 1e-3 for Adam
+    :param critic_learning_rate: Learning rate of the Adam critic fit (``value_fitter="adam"``); ``None``:
+        1e-3. The L-BFGS fit takes none: giving one with ``value_fitter="lbfgs"`` is a ``ValueError``
     :param n_critic_updates: L-BFGS iterations, or Adam epochs, per iteration
     :param batch_size: Minibatch size of the Adam value fit
     :param step_schedule: ``"constant"`` or ``"harmonic"`` (``alpha_k = alpha_0 / (floor(k / delta) + 1)``)
@@ -127,6 +128,10 @@ class VanillaPG(PolicyGradientBase):
             actor_parameters(self.policy), lr=self.step_size_schedule(0, 1.0), **self.policy.optimizer_kwargs
         )
 
+    def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
+        state_dicts, tensors = super()._get_torch_save_params()
+        return [*state_dicts, "policy.optimizer"], tensors
+
     def _policy_step(self, batch: PolicyBatch, step_size: float) -> dict[str, Any]:
         """One optimizer step along the policy gradient (Algorithm 1 line 9, Algorithm 2 line 12)."""
         update_learning_rate(self.policy.optimizer, step_size)
@@ -143,9 +148,9 @@ class VanillaPG(PolicyGradientBase):
     def learn(
         self: SelfVanillaPG,
         total_timesteps: int,
-        callback: Any = None,
-        log_interval: int = 1,
-        tb_log_name: str = "VanillaPG",
+        callback: MaybeCallback = None,
+        log_interval: int | None = 1,
+        tb_log_name: str = "sb3pg_VanillaPG",
         reset_num_timesteps: bool = True,
         progress_bar: bool = False,
     ) -> SelfVanillaPG:

@@ -10,7 +10,7 @@ a subclass supplies only :meth:`PolicyGradientBase._policy_step`.
 import math
 from abc import abstractmethod
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import Any, ClassVar, TypeVar
 
 import numpy as np
 import torch as th
@@ -19,7 +19,7 @@ from stable_baselines3.common.buffers import RolloutBuffer
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
 from stable_baselines3.common.policies import ActorCriticCnnPolicy, ActorCriticPolicy, BasePolicy, MultiInputActorCriticPolicy
-from stable_baselines3.common.type_aliases import GymEnv, PyTorchObs, RolloutBufferSamples, Schedule
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, PyTorchObs, RolloutBufferSamples, Schedule
 from stable_baselines3.common.utils import FloatSchedule, explained_variance, obs_as_tensor, update_learning_rate
 from stable_baselines3.common.vec_env import VecEnv
 from torch import nn
@@ -31,10 +31,12 @@ from sb3_pg.common.validation import check_positive_int, check_unit_interval
 from sb3_pg.common.schedules import StepSizeSchedule, validate_step_size
 from sb3_pg.common.value_fitting import VALUE_FITTERS, fit_full_batch_lbfgs, fit_minibatch_adam, make_adam, value_loss
 
+SelfPolicyGradientBase = TypeVar("SelfPolicyGradientBase", bound="PolicyGradientBase")
+
 SUPPORTED_ACTION_SPACES = (spaces.Box, spaces.Discrete, spaces.MultiDiscrete, spaces.MultiBinary)
 
-# Defaults of the critic's learning rate when ``critic_learning_rate=None``
-_CRITIC_LEARNING_RATE = {"lbfgs": 1.0, "adam": 1e-3}
+#: The Adam critic's learning rate when none is given (sb3-contrib's TRPO default)
+ADAM_CRITIC_LEARNING_RATE = 1e-3
 
 
 @dataclass
@@ -74,8 +76,9 @@ class PolicyGradientBase(OnPolicyAlgorithm):
         ``R^gamma``, bootstrapped at cut trajectories) or ``"lambda_return"`` (SB3's TD(lambda))
     :param value_fitter: ``"lbfgs"``: L-BFGS on the full batch (the thesis), or ``"adam"``:
         Adam over minibatches (as sb3-contrib's TRPO)
-    :param critic_learning_rate: Learning rate of the value fitter, float or schedule;
-        ``None`` means 1.0 for L-BFGS and 1e-3 for Adam
+    :param critic_learning_rate: Learning rate of the Adam critic fit (``value_fitter="adam"``),
+        float or schedule; ``None``: 1e-3. The L-BFGS fit takes none (its strong-Wolfe line
+        search chooses each step): giving one with ``value_fitter="lbfgs"`` is a ``ValueError``
     :param n_critic_updates: L-BFGS iterations (thesis: at most 10), or Adam epochs
     :param batch_size: Minibatch size of the Adam value fit
     :param step_schedule: ``"constant"`` or ``"harmonic"``: ``alpha_k = alpha_0 / (floor(k / delta) + 1)``
@@ -104,7 +107,7 @@ class PolicyGradientBase(OnPolicyAlgorithm):
         self,
         policy: str | type[ActorCriticPolicy],
         env: GymEnv | str,
-        learning_rate: float | Schedule,
+        learning_rate: float | Schedule | None,
         n_steps: int = 2048,
         batch_episodes: int | None = None,
         gamma: float = 0.99,
@@ -130,7 +133,10 @@ class PolicyGradientBase(OnPolicyAlgorithm):
         _init_setup_model: bool = True,
     ):
         # Everything is checked before an environment or a network is built
-        self.step_size_schedule = StepSizeSchedule(learning_rate, step_schedule, schedule_delta)
+        if self._learning_rate_sets_policy_step:
+            StepSizeSchedule(learning_rate, step_schedule, schedule_delta)  # type: ignore[arg-type]
+        elif learning_rate is not None:
+            validate_step_size("learning_rate", learning_rate)
         check_positive_int("n_steps", n_steps)
         if batch_episodes is not None:
             check_positive_int("batch_episodes", batch_episodes)
@@ -142,6 +148,9 @@ class PolicyGradientBase(OnPolicyAlgorithm):
             raise ValueError(f"value_fitter must be one of {VALUE_FITTERS}, got {value_fitter!r}")
         if critic_learning_rate is not None:
             validate_step_size("critic_learning_rate", critic_learning_rate)
+        self.value_fitter = value_fitter
+        self.critic_learning_rate = critic_learning_rate
+        self._check_critic_learning_rate(learning_rate)
         check_positive_int("n_critic_updates", n_critic_updates)
         check_positive_int("batch_size", batch_size)
         if rollout_buffer_class is not None and value_target == "discounted_return":
@@ -184,8 +193,8 @@ class PolicyGradientBase(OnPolicyAlgorithm):
         self.batch_episodes = batch_episodes
         self.normalize_advantage = normalize_advantage
         self.value_target = value_target
-        self.value_fitter = value_fitter
-        self.critic_learning_rate = _CRITIC_LEARNING_RATE[value_fitter] if critic_learning_rate is None else critic_learning_rate
+        self.step_schedule = step_schedule
+        self.schedule_delta = schedule_delta
         self.n_critic_updates = n_critic_updates
         self.batch_size = batch_size
         self.n_skipped_policy_steps = 0
@@ -204,17 +213,46 @@ class PolicyGradientBase(OnPolicyAlgorithm):
         super()._setup_model()
         if not isinstance(self.policy, ActorCriticPolicy):
             raise TypeError(f"{type(self).__name__} needs an ActorCriticPolicy, got {type(self.policy).__name__}")
-        self.critic_lr_schedule = FloatSchedule(self.critic_learning_rate)
+        # Built here, not in __init__, so that load(..., custom_objects={"learning_rate": ...})
+        # changes the schedules that training then uses
+        self.step_size_schedule = StepSizeSchedule(self.lr_schedule, self.step_schedule, self.schedule_delta)
         critic = critic_parameters(self.policy)
         if self.value_fitter == "lbfgs":
+            self.critic_lr_schedule: Schedule | None = None
+            # Unit initial step: the strong-Wolfe line search scales each step itself
             self.critic_optimizer: th.optim.Optimizer = th.optim.LBFGS(
-                critic, lr=self.critic_lr_schedule(1.0), max_iter=self.n_critic_updates, line_search_fn="strong_wolfe"
+                critic, lr=1.0, max_iter=self.n_critic_updates, line_search_fn="strong_wolfe"
             )
         else:
+            critic_lr = self._critic_learning_rate()
+            self.critic_lr_schedule = FloatSchedule(ADAM_CRITIC_LEARNING_RATE if critic_lr is None else critic_lr)
             self.critic_optimizer = make_adam(critic, lr=self.critic_lr_schedule(1.0))
 
+    #: Whether ``learning_rate`` is the policy step's ``alpha_0`` (VanillaPG, NPG); TRPO's is the critic's
+    _learning_rate_sets_policy_step: ClassVar[bool] = True
+
+    def _critic_learning_rate(self) -> float | Schedule | None:
+        """:return: what sets the Adam critic's learning rate (``None``: the default)"""
+        return self.learning_rate if not self._learning_rate_sets_policy_step else self.critic_learning_rate
+
+    def _check_critic_learning_rate(self, learning_rate: float | Schedule | None) -> None:
+        """:raises ValueError: if a critic learning rate is given for the L-BFGS fit, which has none"""
+        name = "critic_learning_rate" if self._learning_rate_sets_policy_step else "learning_rate"
+        value = self.critic_learning_rate if self._learning_rate_sets_policy_step else learning_rate
+        if self.value_fitter == "lbfgs" and value is not None:
+            raise ValueError(
+                f"{name}={value!r} is the learning rate of the Adam critic fit, but value_fitter='lbfgs': L-BFGS "
+                f"takes no learning rate (its strong-Wolfe line search chooses each step). Set value_fitter='adam' "
+                f"to fit the critic with this {name}, or leave {name} unset"
+            )
+
+    def _excluded_save_params(self) -> list[str]:
+        # Rebuilt from learning_rate and the schedule settings by _setup_model at load
+        return [*super()._excluded_save_params(), "step_size_schedule", "critic_lr_schedule"]
+
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
-        return ["policy", "policy.optimizer", "critic_optimizer"], []
+        # The policy's own optimizer only where an algorithm steps it (VanillaPG adds it)
+        return ["policy", "critic_optimizer"], []
 
     # --------------------------------------------------------------- rollouts
 
@@ -322,12 +360,30 @@ class PolicyGradientBase(OnPolicyAlgorithm):
 
     # ------------------------------------------------------------------ train
 
-    def learn(self, *args: Any, **kwargs: Any):
-        """SB3's ``learn``, then one last dump of the logs."""
-        result = super().learn(*args, **kwargs)
+    def learn(
+        self: SelfPolicyGradientBase,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        log_interval: int | None = 1,
+        tb_log_name: str = "sb3pg",
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> SelfPolicyGradientBase:
+        """SB3's ``learn``, then one last dump of the logs (none with ``log_interval=None``)."""
+        # Again here for a loaded model: custom_objects may have set it (rl-zoo's enjoy sets 0
+        # on load, and never trains)
+        self._check_critic_learning_rate(self.learning_rate)
+        result = super().learn(
+            total_timesteps=total_timesteps,
+            callback=callback,
+            log_interval=log_interval,  # type: ignore[arg-type]
+            tb_log_name=tb_log_name,
+            reset_num_timesteps=reset_num_timesteps,
+            progress_bar=progress_bar,
+        )
         # SB3 writes train/ values with the next iteration's rollout stats, so the last update's
         # diagnostics would never reach the logs (one-update runs would log none)
-        if self.logger.name_to_value:
+        if log_interval is not None and self.logger.name_to_value:
             self.logger.dump(step=self.num_timesteps)
         return result
 
@@ -411,7 +467,15 @@ class PolicyGradientBase(OnPolicyAlgorithm):
         buffer = self.rollout_buffer
         data = next(buffer.get(batch_size=None))
         params = critic_parameters(self.policy)
-        update_learning_rate(self.critic_optimizer, self.critic_lr_schedule(self._current_progress_remaining))
+        logs: dict[str, float] = {}
+        if self.critic_lr_schedule is not None:
+            critic_lr = self.critic_lr_schedule(self._current_progress_remaining)
+            update_learning_rate(self.critic_optimizer, critic_lr)
+            logs["critic_learning_rate"] = critic_lr
+        else:
+            # Read at every step, so a changed n_critic_updates applies (max_eval as L-BFGS's default)
+            group = self.critic_optimizer.param_groups[0]
+            group["max_iter"], group["max_eval"] = self.n_critic_updates, self.n_critic_updates * 5 // 4
         phi_k = flat_parameters(params)
         with th.no_grad():
             loss_before = value_loss(self.policy, data.observations, data.returns).item()
@@ -428,6 +492,7 @@ class PolicyGradientBase(OnPolicyAlgorithm):
             self.n_skipped_value_fits += 1
             loss_after = loss_before
         return {
+            **logs,
             "value_loss_before": loss_before,
             "value_loss": loss_after,
             # Of the baseline the advantages were computed with (thesis eq. 2.14)
