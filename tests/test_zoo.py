@@ -64,8 +64,21 @@ def test_default_command_trains_where_enjoy_finds_it(tmp_path):
     assert list((tmp_path / "logs" / "sb3pg_trpo" / "CartPole-v0_1" / "videos").glob("*.mp4"))
 
 
-def test_two_workers_share_one_optuna_storage(tmp_path):
-    storage = tmp_path / "study.log"
+@pytest.fixture(params=["journal_file", "postgresql"])
+def optuna_storage(request, tmp_path):
+    """:return: (the --storage argument, the same storage as an Optuna object)"""
+    if request.param == "journal_file":
+        path = str(tmp_path / "study.log")
+        yield path, optuna.storages.JournalStorage(optuna.storages.journal.JournalFileBackend(path))
+        return
+    from tests.postgres import postgres_server
+
+    with postgres_server() as url:
+        yield url, url
+
+
+def test_two_workers_share_one_optuna_storage(tmp_path, optuna_storage):
+    storage, storage_object = optuna_storage
     args = ["train", "--algo", "sb3pg_trpo", "--env", "CartPole-v1", "-f", "logs", "-optimize", "--storage", str(storage),
             "--study-name", "shared", "--n-trials", "1", "--max-total-trials", "2", "-n", "512", "--n-evaluations", "1",
             "--eval-episodes", "2", "--sampler", "random", "--pruner", "none", "--no-optim-plots", "--num-threads", "1",
@@ -74,8 +87,7 @@ def test_two_workers_share_one_optuna_storage(tmp_path):
                                 stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True) for _ in range(2)]
     outputs = [worker.communicate(timeout=300)[0] for worker in workers]
     assert [worker.returncode for worker in workers] == [0, 0], outputs[0][-2000:] + outputs[1][-2000:]
-    study = optuna.load_study(study_name="shared", storage=optuna.storages.JournalStorage(
-        optuna.storages.journal.JournalFileBackend(str(storage))))
+    study = optuna.load_study(study_name="shared", storage=storage_object)
     complete = [trial for trial in study.trials if trial.state == optuna.trial.TrialState.COMPLETE]
     assert len(complete) == 2
     assert complete[0].params != complete[1].params  # each worker sampled its own trial
