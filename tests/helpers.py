@@ -1,6 +1,8 @@
 """Test helpers."""
 
+import torch as th
 from stable_baselines3.common.logger import KVWriter, Logger
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 
 
 def collect_one_rollout(model):
@@ -27,3 +29,14 @@ def recording_logger():
     """:return: an SB3 ``Logger`` writing only to a :class:`RecordingOutput`, and that output"""
     output = RecordingOutput()
     return Logger(None, [output]), output
+
+
+class MlpTrunk(BaseFeaturesExtractor):
+    """A custom features extractor with weights (for the shared and separate trunk cases)."""
+
+    def __init__(self, observation_space, features_dim=8):
+        super().__init__(observation_space, features_dim=features_dim)
+        self.net = th.nn.Sequential(th.nn.Linear(observation_space.shape[0], features_dim), th.nn.Tanh())
+
+    def forward(self, obs):
+        return self.net(obs)

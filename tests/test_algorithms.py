@@ -7,12 +7,11 @@ import numpy as np
 import pytest
 import torch as th
 from stable_baselines3.common.env_util import make_vec_env
-from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 
 from sb3_pg import NPG, TRPO, VanillaPG
 from sb3_pg.common.natural_gradient import flat_parameters
 from sb3_pg.common.policy_parts import actor_parameters, critic_parameters
-from tests.helpers import collect_one_rollout
+from tests.helpers import MlpTrunk, collect_one_rollout
 
 ALGOS = [VanillaPG, NPG, TRPO]
 
@@ -100,15 +99,6 @@ def test_same_seed_same_curve_in_episode_mode(algo):
     assert rewards_a == rewards_b and th.equal(params_a, params_b)
 
 
-class SharedTrunk(BaseFeaturesExtractor):
-    def __init__(self, observation_space):
-        super().__init__(observation_space, features_dim=8)
-        self.net = th.nn.Sequential(th.nn.Linear(observation_space.shape[0], 8), th.nn.Tanh())
-
-    def forward(self, obs):
-        return self.net(obs)
-
-
 @pytest.mark.parametrize("value_fitter", ["lbfgs", "adam"])
 @pytest.mark.parametrize("share", [True, False])
 def test_value_fit_lowers_loss_and_leaves_policy_unchanged(value_fitter, share):
@@ -121,7 +111,7 @@ def test_value_fit_lowers_loss_and_leaves_policy_unchanged(value_fitter, share):
         n_critic_updates=5,
         # A few Adam epochs move the critic only a little at 1e-3
         critic_learning_rate=3e-2 if value_fitter == "adam" else None,
-        policy_kwargs=dict(features_extractor_class=SharedTrunk, share_features_extractor=share, net_arch=[16]),
+        policy_kwargs=dict(features_extractor_class=MlpTrunk, share_features_extractor=share, net_arch=[16]),
     )
     collect_one_rollout(model)
     actor_before = flat_parameters(actor_parameters(model.policy))

@@ -5,7 +5,6 @@ import numpy as np
 import pytest
 import torch as th
 from stable_baselines3.common.policies import ActorCriticCnnPolicy, ActorCriticPolicy, MultiInputActorCriticPolicy
-from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from stable_baselines3.common.utils import FloatSchedule
 
 from sb3_pg.common.natural_gradient import (
@@ -17,6 +16,7 @@ from sb3_pg.common.natural_gradient import (
     flat_parameters,
 )
 from sb3_pg.common.policy_parts import actor_parameters, critic_parameters, distribution_inputs, kl_per_state, torch_distribution
+from tests.helpers import MlpTrunk
 from tests.oracles import closed_form_kl, fisher_oracle
 
 ACTION_SPACES = {
@@ -173,17 +173,6 @@ def test_assign_flat_parameters_checks_size():
         assign_flat_parameters(params, th.zeros(3))
 
 
-class MlpTrunk(BaseFeaturesExtractor):
-    """A features extractor with weights, for the shared and separate trunk cases."""
-
-    def __init__(self, observation_space, features_dim=5):
-        super().__init__(observation_space, features_dim=features_dim)
-        self.net = th.nn.Sequential(th.nn.Linear(observation_space.shape[0], features_dim), th.nn.Tanh())
-
-    def forward(self, obs):
-        return self.net(obs)
-
-
 IMAGE_SPACE = gym.spaces.Box(0, 255, (1, 36, 36), dtype=np.uint8)  # NatureCNN's smallest input
 
 
@@ -197,7 +186,7 @@ def _policy_with_trunk(kind, action_space, seed=0):
         return MultiInputActorCriticPolicy(space, action_space, FloatSchedule(1e-3), net_arch=[4],
                                            features_extractor_kwargs=dict(cnn_output_dim=4))
     return ActorCriticPolicy(gym.spaces.Box(-1, 1, (3,)), action_space, FloatSchedule(1e-3), net_arch=[4],
-                             features_extractor_class=MlpTrunk, share_features_extractor=kind == "shared_trunk")
+                             features_extractor_class=MlpTrunk, features_extractor_kwargs=dict(features_dim=5), share_features_extractor=kind == "shared_trunk")
 
 
 def _observations(policy, n, seed=0):

@@ -4,10 +4,10 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
-from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 
 from sb3_pg import NPG, TRPO, VanillaPG
 from sb3_pg.common.policy_parts import actor_parameters, critic_parameters
+from tests.helpers import MlpTrunk
 
 ALGOS = [VanillaPG, NPG, TRPO]
 IMAGE = gym.spaces.Box(0, 255, (36, 36, 1), dtype=np.uint8)  # NatureCNN's smallest input, channel last
@@ -55,24 +55,13 @@ class SideEnv(gym.Env):
         return self._obs(), reward, False, self.t >= 8, {}
 
 
-class Trunk(BaseFeaturesExtractor):
-    """A custom features extractor with weights."""
-
-    def __init__(self, observation_space, features_dim=8):
-        super().__init__(observation_space, features_dim=features_dim)
-        self.net = th.nn.Sequential(th.nn.Linear(observation_space.shape[0], features_dim), th.nn.Tanh())
-
-    def forward(self, obs):
-        return self.net(obs)
-
-
 POLICIES = {
     "mlp": ("MlpPolicy", dict(vector_only=True), dict(net_arch=[8])),
     "cnn": ("CnnPolicy", {}, dict(net_arch=[], features_extractor_kwargs=dict(features_dim=8))),
     "cnn_separate": ("CnnPolicy", {}, dict(net_arch=[], share_features_extractor=False, features_extractor_kwargs=dict(features_dim=8))),
     "multi_input": ("MultiInputPolicy", dict(dict_obs=True), dict(net_arch=[8], features_extractor_kwargs=dict(cnn_output_dim=8))),
-    "custom_shared": ("MlpPolicy", dict(vector_only=True), dict(net_arch=[8], features_extractor_class=Trunk)),
-    "custom_separate": ("MlpPolicy", dict(vector_only=True), dict(net_arch=[8], features_extractor_class=Trunk, share_features_extractor=False)),
+    "custom_shared": ("MlpPolicy", dict(vector_only=True), dict(net_arch=[8], features_extractor_class=MlpTrunk)),
+    "custom_separate": ("MlpPolicy", dict(vector_only=True), dict(net_arch=[8], features_extractor_class=MlpTrunk, share_features_extractor=False)),
 }
 ACTIONS = {
     "discrete": (gym.spaces.Discrete(2), {}),
