@@ -8,6 +8,11 @@ import torch as th
 from torch.distributions import Bernoulli, Categorical, Normal
 
 
+def _categorical_hessian(logits):
+    p = logits.softmax(-1)
+    return th.diag_embed(p) - th.einsum("si,sj->sij", p, p)
+
+
 def _output_blocks(policy, obs):
     """
     The parameters of the distribution SB3's ``get_distribution`` builds, each with the Hessian
@@ -22,7 +27,7 @@ def _output_blocks(policy, obs):
     for part in parts:
         if isinstance(part, Categorical):
             # KL = sum p0 (log p0 - log p); Hessian in the logits: diag(p) - p p^T
-            blocks.append((part.logits, lambda z: th.diag_embed(z.softmax(-1)) - z.softmax(-1)[:, :, None] * z.softmax(-1)[:, None, :]))
+            blocks.append((part.logits, _categorical_hessian))
         elif isinstance(part, Bernoulli):
             # Per logit: p (1 - p)
             blocks.append((part.logits, lambda z: th.diag_embed(th.sigmoid(z) * (1 - th.sigmoid(z)))))
@@ -64,13 +69,14 @@ def fisher_oracle(policy, param_names, obs):
         for i in range(n_states):
             for j in range(k):
                 grads = th.autograd.grad(flat[i, j], params, retain_graph=True, allow_unused=True)
-                jacobian[i, j] = th.cat([(th.zeros_like(p) if g is None else g).reshape(-1) for p, g in zip(params, grads)])
+                pieces = [(th.zeros_like(p) if g is None else g).reshape(-1) for p, g in zip(params, grads, strict=True)]
+                jacobian[i, j] = th.cat(pieces)
         rows.append(jacobian)
         hessians.append(hessian_of(flat.detach()).reshape(n_states, k, k))
 
     def product(vector):
         total = th.zeros_like(vector)
-        for jacobian, hessian in zip(rows, hessians):
+        for jacobian, hessian in zip(rows, hessians, strict=True):
             jv = th.einsum("skp,p->sk", jacobian, vector)
             total += th.einsum("skp,sk->p", jacobian, th.einsum("skl,sl->sk", hessian, jv)) / n_states
         return total
@@ -89,7 +95,7 @@ def closed_form_kl(old, new):
     :return: tensor (n_states,)
     """
     if isinstance(old, list):
-        return sum(closed_form_kl(o, n) for o, n in zip(old, new))
+        return sum(closed_form_kl(o, n) for o, n in zip(old, new, strict=True))
     if isinstance(old, Categorical):
         p, q = old.probs, new.probs
         return (p * (p.log() - q.log())).sum(-1)

@@ -37,7 +37,8 @@ class DummyMultiEnv(gym.Env):
 @pytest.mark.parametrize("algo", ALGOS)
 @pytest.mark.parametrize(
     "action_space",
-    [gym.spaces.Discrete(3), gym.spaces.Box(-1, 1, (2,), dtype=np.float32), gym.spaces.MultiDiscrete([2, 3]), gym.spaces.MultiBinary(2)],
+    [gym.spaces.Discrete(3), gym.spaces.Box(-1, 1, (2,), dtype=np.float32), gym.spaces.MultiDiscrete([2, 3]),
+     gym.spaces.MultiBinary(2)],
     ids=["discrete", "box", "multidiscrete", "multibinary"],
 )
 def test_action_spaces(algo, action_space):
@@ -48,7 +49,8 @@ def test_action_spaces(algo, action_space):
 
 @pytest.mark.parametrize("algo", ALGOS)
 def test_gsde(algo):
-    model = algo("MlpPolicy", "Pendulum-v1", n_steps=64, use_sde=True, sde_sample_freq=8, seed=0, policy_kwargs=dict(net_arch=[8]))
+    model = algo("MlpPolicy", "Pendulum-v1", n_steps=64, use_sde=True, sde_sample_freq=8, seed=0,
+                 policy_kwargs=dict(net_arch=[8]))
     model.learn(128)
     assert model._n_updates == 2
 
@@ -56,7 +58,7 @@ def test_gsde(algo):
 @pytest.mark.parametrize("algo", ALGOS)
 def test_unsupported_action_space_is_a_type_error(algo):
     tuple_space = gym.spaces.Tuple([gym.spaces.Discrete(2), gym.spaces.Discrete(2)])
-    with pytest.raises(TypeError, match="supports action spaces.*Box.*Discrete"):
+    with pytest.raises(TypeError, match=r"supports action spaces.*Box.*Discrete"):
         algo("MlpPolicy", DummyMultiEnv(tuple_space))
 
 
@@ -162,7 +164,9 @@ def test_logs_train_diagnostics_to_tensorboard(algo, tmp_path):
 
     (events,) = tmp_path.glob("*/events.out.tfevents.*")
     scalars = EventAccumulator(str(events)).Reload()
-    for key in ["policy_loss", "value_loss", "value_loss_before", "explained_variance", "entropy", "kl_divergence", "step_size", "grad_norm"]:
+    keys = ["policy_loss", "value_loss", "value_loss_before", "explained_variance", "entropy", "kl_divergence", "step_size",
+            "grad_norm"]
+    for key in keys:
         values = [event.value for event in scalars.Scalars(f"train/{key}")]
         # One per update, the last one included
         assert len(values) == 3 and all(math.isfinite(v) for v in values), key

@@ -94,7 +94,7 @@ def test_speed_pair_starts_from_the_same_weights_and_times_every_phase():
     from sb3_pg.zoo.speed import build_pair, iteration_times
 
     ours, theirs = build_pair("Pendulum-v1", 64, [8, 8])
-    for mine, contrib in zip(ours.policy.state_dict().values(), theirs.policy.state_dict().values()):
+    for mine, contrib in zip(ours.policy.state_dict().values(), theirs.policy.state_dict().values(), strict=True):
         assert th.equal(mine, contrib)
     assert ours.target_kl == theirs.target_kl * 1 and ours.value_fitter == "adam" and ours.batch_size == theirs.batch_size
     times = iteration_times("CartPole-v1", 64, 1, [8])

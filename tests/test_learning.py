@@ -19,7 +19,8 @@ def average_return(model):
 def test_vanilla_adam_improves_cartpole_clearly():
     # Fig. 2.6 settings, 30 of its 100 iterations; a random policy averages about 22
     env = make_vec_env("CartPole-v0", n_envs=8, seed=0)
-    model = VanillaPG("MlpPolicy", env, n_steps=250, learning_rate=1e-2, gamma=0.99, gae_lambda=0.97, seed=0, policy_kwargs=MLP64_ELU)
+    model = VanillaPG("MlpPolicy", env, n_steps=250, learning_rate=1e-2, gamma=0.99, gae_lambda=0.97, seed=0,
+                      policy_kwargs=MLP64_ELU)
     model.learn(30 * 2000)
     assert average_return(model) > 150
 

@@ -186,7 +186,8 @@ def _policy_with_trunk(kind, action_space, seed=0):
         return MultiInputActorCriticPolicy(space, action_space, FloatSchedule(1e-3), net_arch=[4],
                                            features_extractor_kwargs=dict(cnn_output_dim=4))
     return ActorCriticPolicy(gym.spaces.Box(-1, 1, (3,)), action_space, FloatSchedule(1e-3), net_arch=[4],
-                             features_extractor_class=MlpTrunk, features_extractor_kwargs=dict(features_dim=5), share_features_extractor=kind == "shared_trunk")
+                             features_extractor_class=MlpTrunk, features_extractor_kwargs=dict(features_dim=5),
+                             share_features_extractor=kind == "shared_trunk")
 
 
 def _observations(policy, n, seed=0):
@@ -238,7 +239,7 @@ def test_actor_parameters_are_exactly_what_the_distribution_depends_on(kind):
     output = distribution.loc.sum() + distribution.scale.sum()
     named = list(policy.named_parameters())
     grads = th.autograd.grad(output, [p for _, p in named], allow_unused=True)
-    depends = {id(p) for (_, p), g in zip(named, grads) if g is not None and g.abs().sum() > 0}
+    depends = {id(p) for (_, p), g in zip(named, grads, strict=True) if g is not None and g.abs().sum() > 0}
     assert {id(p) for p in actor_parameters(policy)} == depends
     # ... and the critic's are the rest
     assert {id(p) for p in critic_parameters(policy)} == {id(p) for _, p in named} - depends

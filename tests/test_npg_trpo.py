@@ -123,8 +123,8 @@ def test_translated_settings_give_sb3_contribs_update():
     ours.train()
     theirs.train()
     assert theirs.logger.name_to_value["train/is_line_search_success"] == 1.0
-    for mine, contrib in zip(actor_parameters(ours.policy), actor_parameters(theirs.policy)):
+    for mine, contrib in zip(actor_parameters(ours.policy), actor_parameters(theirs.policy), strict=True):
         assert th.allclose(mine, contrib, rtol=1e-4, atol=1e-6)
     moved = [not th.equal(p, q) for p, q in zip(actor_parameters(ours.policy), actor_parameters(build_pair(
-        "LunarLanderContinuous-v3", 256, [16])[0].policy))]
+        "LunarLanderContinuous-v3", 256, [16])[0].policy), strict=True)]
     assert any(moved)

@@ -58,10 +58,13 @@ class SideEnv(gym.Env):
 POLICIES = {
     "mlp": ("MlpPolicy", dict(vector_only=True), dict(net_arch=[8])),
     "cnn": ("CnnPolicy", {}, dict(net_arch=[], features_extractor_kwargs=dict(features_dim=8))),
-    "cnn_separate": ("CnnPolicy", {}, dict(net_arch=[], share_features_extractor=False, features_extractor_kwargs=dict(features_dim=8))),
-    "multi_input": ("MultiInputPolicy", dict(dict_obs=True), dict(net_arch=[8], features_extractor_kwargs=dict(cnn_output_dim=8))),
+    "cnn_separate": ("CnnPolicy", {},
+                     dict(net_arch=[], share_features_extractor=False, features_extractor_kwargs=dict(features_dim=8))),
+    "multi_input": ("MultiInputPolicy", dict(dict_obs=True),
+                    dict(net_arch=[8], features_extractor_kwargs=dict(cnn_output_dim=8))),
     "custom_shared": ("MlpPolicy", dict(vector_only=True), dict(net_arch=[8], features_extractor_class=MlpTrunk)),
-    "custom_separate": ("MlpPolicy", dict(vector_only=True), dict(net_arch=[8], features_extractor_class=MlpTrunk, share_features_extractor=False)),
+    "custom_separate": ("MlpPolicy", dict(vector_only=True),
+                        dict(net_arch=[8], features_extractor_class=MlpTrunk, share_features_extractor=False)),
 }
 ACTIONS = {
     "discrete": (gym.spaces.Discrete(2), {}),
@@ -88,7 +91,7 @@ def test_every_policy_trains_keeps_its_parameters_and_moves_its_trunk(algo, poli
     assert model._n_updates == 3
     after = dict(model.policy.named_parameters())
     assert after.keys() == before.keys()
-    for name, (param, value) in before.items():
+    for name, (param, _) in before.items():
         # The same Parameter objects, still trainable: nothing was swapped for a detached copy
         assert after[name] is param and isinstance(param, th.nn.Parameter) and param.requires_grad, name
         assert th.isfinite(param).all(), name
@@ -112,9 +115,8 @@ def test_every_policy_trains_keeps_its_parameters_and_moves_its_trunk(algo, poli
 def test_cnn_policy_learns_what_the_image_shows(algo):
     # Chance is 4 per 8-step episode; a policy that reads the square's side gets 8
     env = SideEnv(gym.spaces.Discrete(2))
-    kwargs = dict(target_kl=0.02) if algo is TRPO else dict(target_kl=0.02)
-    model = algo("CnnPolicy", env, n_steps=256, seed=0, gamma=0.9,
-                 policy_kwargs=dict(net_arch=[], features_extractor_kwargs=dict(features_dim=16)), **kwargs)
+    model = algo("CnnPolicy", env, n_steps=256, seed=0, gamma=0.9, target_kl=0.02,
+                 policy_kwargs=dict(net_arch=[], features_extractor_kwargs=dict(features_dim=16)))
     model.learn(4096)
     rewards = []
     obs, _ = env.reset(seed=123)

@@ -35,10 +35,10 @@ def test_minibatch_adam_is_epochs_of_shuffled_minibatches_with_adam():
             plain.step()
             steps += 1
     assert steps == 12
-    for mine, theirs in zip(critic_parameters(ours), critic_parameters(reference)):
+    for mine, theirs in zip(critic_parameters(ours), critic_parameters(reference), strict=True):
         assert th.allclose(mine, theirs, atol=1e-6)
     # The actor's parameters are not touched
-    for mine, theirs in zip(ours.action_net.parameters(), reference.action_net.parameters()):
+    for mine, theirs in zip(ours.action_net.parameters(), reference.action_net.parameters(), strict=True):
         assert th.equal(mine, theirs)
 
 

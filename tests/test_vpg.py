@@ -29,7 +29,8 @@ def test_policy_gradient_equals_hand_computed_reinforce_gradient():
 
 def test_sgd_step_moves_actor_by_learning_rate_times_gradient():
     model = collect_one_rollout(
-        VanillaPG("MlpPolicy", "CartPole-v1", n_steps=16, seed=0, learning_rate=0.05, policy_kwargs=dict(optimizer_class=th.optim.SGD))
+        VanillaPG("MlpPolicy", "CartPole-v1", n_steps=16, seed=0, learning_rate=0.05,
+                  policy_kwargs=dict(optimizer_class=th.optim.SGD))
     )
     data = next(model.rollout_buffer.get(batch_size=None))
     batch, _ = model._policy_batch(data)
@@ -83,13 +84,16 @@ def test_discounted_return_target_is_thesis_r_gamma():
 
 
 def test_lambda_return_target_is_sb3s():
-    model = collect_one_rollout(VanillaPG("MlpPolicy", "CartPole-v1", n_steps=32, gae_lambda=0.5, value_target="lambda_return", seed=0))
+    model = collect_one_rollout(
+        VanillaPG("MlpPolicy", "CartPole-v1", n_steps=32, gae_lambda=0.5, value_target="lambda_return", seed=0)
+    )
     buffer = model.rollout_buffer
     np.testing.assert_allclose(buffer.returns, buffer.advantages + buffer.values)
 
 
 def test_policy_optimizer_covers_the_actor_only_and_follows_policy_kwargs():
-    model = VanillaPG("MlpPolicy", "CartPole-v1", policy_kwargs=dict(optimizer_class=th.optim.SGD, optimizer_kwargs=dict(momentum=0.5)))
+    policy_kwargs = dict(optimizer_class=th.optim.SGD, optimizer_kwargs=dict(momentum=0.5))
+    model = VanillaPG("MlpPolicy", "CartPole-v1", policy_kwargs=policy_kwargs)
     assert isinstance(model.policy.optimizer, th.optim.SGD)
     assert model.policy.optimizer.param_groups[0]["momentum"] == 0.5
     optimized = {id(p) for group in model.policy.optimizer.param_groups for p in group["params"]}
@@ -97,7 +101,8 @@ def test_policy_optimizer_covers_the_actor_only_and_follows_policy_kwargs():
 
 
 def test_harmonic_schedule_sets_the_step_size_each_iteration():
-    model = VanillaPG("MlpPolicy", "CartPole-v1", n_steps=32, learning_rate=0.5, step_schedule="harmonic", schedule_delta=2, seed=0)
+    model = VanillaPG("MlpPolicy", "CartPole-v1", n_steps=32, learning_rate=0.5, step_schedule="harmonic", schedule_delta=2,
+                      seed=0)
     sizes = []
     for _ in range(5):
         model.learn(32, reset_num_timesteps=False)

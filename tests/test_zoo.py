@@ -10,10 +10,9 @@ import numpy as np
 import optuna
 import pytest
 import yaml
-
-from sb3_pg import NPG, TRPO, VanillaPG
 from rl_zoo3.utils import ALGOS
 
+from sb3_pg import NPG, TRPO, VanillaPG
 from sb3_pg.zoo import ZOO_ALGOS, register
 from sb3_pg.zoo.cli import main
 from sb3_pg.zoo.config import EXPERIMENTS, hyperparams_dir
@@ -83,6 +82,9 @@ def test_two_workers_share_one_optuna_storage(tmp_path, optuna_storage):
             "--study-name", "shared", "--n-trials", "1", "--max-total-trials", "2", "-n", "512", "--n-evaluations", "1",
             "--eval-episodes", "2", "--sampler", "random", "--pruner", "none", "--no-optim-plots", "--num-threads", "1",
             "-params", "n_envs:1"]
+    # Created once before the workers start, as the README says: two workers creating a new RDB
+    # schema at the same moment collide (PostgreSQL: duplicate key in pg_type)
+    optuna.create_study(study_name="shared", storage=storage_object, direction="maximize")
     workers = [subprocess.Popen([sys.executable, "-m", "sb3_pg", *args], cwd=tmp_path, env=ENV,
                                 stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True) for _ in range(2)]
     outputs = [worker.communicate(timeout=300)[0] for worker in workers]
@@ -203,7 +205,8 @@ def test_misspelt_key_in_a_yaml_file_and_missing_entry(tmp_path, monkeypatch, ca
     config = tmp_path / "mine.yml"
     config.write_text("CartPole-v1:\n  n_timesteps: 1000\n  policy: MlpPolicy\n  n_critic_update: 5\n")
     code, err = run_main(capsys, "train", "--algo", "sb3pg_vpg", "--env", "CartPole-v1", "-conf", str(config), "-f", "logs")
-    assert code == 2 and f"{config}: 'n_critic_update' is not a hyperparameter of sb3pg_vpg (did you mean 'n_critic_updates'?)" in err
+    expected = f"{config}: 'n_critic_update' is not a hyperparameter of sb3pg_vpg (did you mean 'n_critic_updates'?)"
+    assert code == 2 and expected in err
     code, err = run_main(capsys, "train", "--algo", "sb3pg_vpg", "--env", "CartPole-v0", "-conf", str(config), "-f", "logs")
     assert code == 2 and "Hyperparameters not found for sb3pg_vpg-CartPole-v0" in err and err.count("\n") == 1
     assert sorted(path.name for path in tmp_path.iterdir()) == ["mine.yml"]

@@ -138,7 +138,7 @@ class FisherVectorProduct:
         primals = {name: p.detach().clone() for name, p in zip(self._names, params, strict=True)}
 
         def inputs_of(theta: dict[str, th.Tensor]) -> tuple[th.Tensor, ...]:
-            return functional_call(module, theta, (obs,), strict=False)
+            return functional_call(module, theta, (obs,), strict=True)
 
         self._inputs_of = inputs_of
         self._primals = primals
@@ -156,7 +156,11 @@ class FisherVectorProduct:
     def _output_hessian_product(self, tangents: Sequence[th.Tensor]) -> tuple[th.Tensor, ...]:
         used = [(o, g, t) for o, g, t in zip(self._outputs, self._kl_grads, tangents, strict=True) if g is not None]
         products = th.autograd.grad(
-            [g for _, g, _ in used], [o for o, _, _ in used], grad_outputs=[t for _, _, t in used], retain_graph=True, allow_unused=True
+            [g for _, g, _ in used],
+            [o for o, _, _ in used],
+            grad_outputs=[t for _, _, t in used],
+            retain_graph=True,
+            allow_unused=True,
         )
         by_output = {id(o): p for (o, _, _), p in zip(used, products, strict=True)}
         return tuple(

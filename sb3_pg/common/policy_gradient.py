@@ -27,8 +27,8 @@ from torch import nn
 from sb3_pg.common.buffers import VALUE_TARGETS, PGDictRolloutBuffer, PGRolloutBuffer
 from sb3_pg.common.natural_gradient import assign_flat_parameters, flat_grad, flat_parameters
 from sb3_pg.common.policy_parts import actor_parameters, critic_parameters, distribution_inputs, kl_per_state, torch_distribution
-from sb3_pg.common.validation import check_positive_int, check_unit_interval
 from sb3_pg.common.schedules import StepSizeSchedule, validate_step_size
+from sb3_pg.common.validation import check_positive_int, check_unit_interval
 from sb3_pg.common.value_fitting import VALUE_FITTERS, fit_full_batch_lbfgs, fit_minibatch_adam, make_adam, value_loss
 
 SelfPolicyGradientBase = TypeVar("SelfPolicyGradientBase", bound="PolicyGradientBase")
@@ -207,7 +207,8 @@ class PolicyGradientBase(OnPolicyAlgorithm):
 
     def _setup_model(self) -> None:
         if self.rollout_buffer_class is None:
-            self.rollout_buffer_class = PGDictRolloutBuffer if isinstance(self.observation_space, spaces.Dict) else PGRolloutBuffer
+            dict_obs = isinstance(self.observation_space, spaces.Dict)
+            self.rollout_buffer_class = PGDictRolloutBuffer if dict_obs else PGRolloutBuffer
         if issubclass(self.rollout_buffer_class, (PGRolloutBuffer, PGDictRolloutBuffer)):
             self.rollout_buffer_kwargs = {**self.rollout_buffer_kwargs, "value_target": self.value_target}
         super()._setup_model()
@@ -315,12 +316,14 @@ class PolicyGradientBase(OnPolicyAlgorithm):
             for idx in stepped:
                 reward = float(rewards[idx])
                 # Time-limit truncation: bootstrap with the value of the final state (as SB3)
-                if dones[idx] and infos[idx].get("terminal_observation") is not None and infos[idx].get("TimeLimit.truncated", False):
+                info = infos[idx]
+                if dones[idx] and info.get("terminal_observation") is not None and info.get("TimeLimit.truncated", False):
                     terminal_obs = self.policy.obs_to_tensor(infos[idx]["terminal_observation"])[0]
                     with th.no_grad():
                         reward += self.gamma * float(self.policy.predict_values(terminal_obs)[0])  # type: ignore[arg-type]
                 current[idx].append(
-                    (_index_obs(self._last_obs, idx), actions[idx], reward, bool(self._last_episode_starts[idx]), values[idx], log_probs[idx])
+                    (_index_obs(self._last_obs, idx), actions[idx], reward, bool(self._last_episode_starts[idx]), values[idx],
+                     log_probs[idx])
                 )
                 if dones[idx]:
                     episodes.append(current[idx])

@@ -251,7 +251,8 @@ def plot(out: Path, runs: dict[tuple[str, str], list[dict]], x_axis: str, per_se
         fig, axes = plt.subplots(n_rows, n_cols, figsize=(5.0 * n_cols, 3.8 * n_rows), squeeze=False)
         for ax in axes.flat[len(keys):]:
             ax.axis("off")
-        for ax, key in zip(axes.flat, keys):
+        # More axes than keys: the spare ones were switched off above
+        for ax, key in zip(axes.flat, keys, strict=False):
             for label, results in labelled:
                 usable = [r for r in results if key in r["progress"]]
                 if not usable:
@@ -273,7 +274,7 @@ def plot(out: Path, runs: dict[tuple[str, str], list[dict]], x_axis: str, per_se
         written.append(_save(plt, fig, out / f"{env}_{x_axis}.png"))
         if per_seed:
             fig, axes = plt.subplots(1, len(labelled), figsize=(4.2 * len(labelled), 3.4), squeeze=False, sharey=True)
-            for ax, (label, results) in zip(axes[0], labelled):
+            for ax, (label, results) in zip(axes[0], labelled, strict=True):
                 for r in sorted(results, key=lambda r: r["seed"]):
                     x, ys = _curve_matrix([r], "rollout/ep_rew_mean", x_axis)
                     ax.plot(x, ys[0], linewidth=1, label=f"seed {r['seed']}")
