@@ -114,7 +114,7 @@ class TRPO(NPG):
             policy,
             env,
             # The critic's (see _learning_rate_sets_policy_step): the trust region sets the policy step
-            learning_rate=learning_rate,
+            learning_rate=learning_rate,  # type: ignore[arg-type]  # may be None: see _setup_lr_schedule
             n_steps=n_steps,
             batch_episodes=batch_episodes,
             gamma=gamma,

@@ -124,7 +124,7 @@ class VanillaPG(PolicyGradientBase):
     def _setup_model(self) -> None:
         super()._setup_model()
         # The policy's optimizer (its class and kwargs, as the user chose) over the actor only
-        self.policy.optimizer = self.policy.optimizer_class(
+        self.policy.optimizer = self.policy.optimizer_class(  # type: ignore[call-arg]  # a torch optimizer class, lr included (as SB3)
             actor_parameters(self.policy), lr=self.step_size_schedule(0, 1.0), **self.policy.optimizer_kwargs
         )
 

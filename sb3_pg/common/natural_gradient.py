@@ -142,7 +142,8 @@ class FisherVectorProduct:
 
         self._inputs_of = inputs_of
         self._primals = primals
-        outputs, self._vjp = vjp(inputs_of, primals)
+        # vjp returns (outputs, pullback) without has_aux
+        outputs, self._vjp = vjp(inputs_of, primals)[:2]
         # Output-level KL, differentiable twice with respect to the distribution's inputs
         self._outputs = tuple(o.detach().requires_grad_(True) for o in outputs)
         old = torch_distribution(policy, tuple(o.detach() for o in outputs))
@@ -164,7 +165,7 @@ class FisherVectorProduct:
         )
         by_output = {id(o): p for (o, _, _), p in zip(used, products, strict=True)}
         return tuple(
-            th.zeros_like(o) if by_output.get(id(o)) is None else by_output[id(o)] for o in self._outputs  # type: ignore[misc]
+            th.zeros_like(o) if by_output.get(id(o)) is None else by_output[id(o)] for o in self._outputs
         )
 
     def __call__(self, vector: th.Tensor) -> th.Tensor:
@@ -173,7 +174,7 @@ class FisherVectorProduct:
         :return: ``(F + damping I) vector``
         """
         self.n_calls += 1
-        _, jacobian_vector = jvp(self._inputs_of, (self._primals,), (self._unflatten(vector),))
+        jacobian_vector = jvp(self._inputs_of, (self._primals,), (self._unflatten(vector),))[1]
         (product,) = self._vjp(self._output_hessian_product(jacobian_vector))
         flat = th.cat([product[name].reshape(-1) for name in self._names])
         return flat + self.damping * vector

@@ -163,7 +163,8 @@ class PolicyGradientBase(OnPolicyAlgorithm):
         super().__init__(
             policy,
             env,
-            learning_rate=learning_rate,
+            # TRPO's may be None (the Adam critic's default): its _setup_lr_schedule handles it
+            learning_rate=learning_rate,  # type: ignore[arg-type]
             n_steps=n_steps,
             gamma=gamma,
             gae_lambda=gae_lambda,
@@ -292,10 +293,12 @@ class PolicyGradientBase(OnPolicyAlgorithm):
         episodes: list[list[tuple]] = []
         n_steps = 0
         while active.any():
+            last_obs, episode_starts = self._last_obs, self._last_episode_starts
+            assert last_obs is not None and episode_starts is not None
             if self.use_sde and self.sde_sample_freq > 0 and n_steps % self.sde_sample_freq == 0:
                 self.policy.reset_noise(n_envs)
             with th.no_grad():
-                actions, values, log_probs = self.policy(obs_as_tensor(self._last_obs, self.device))  # type: ignore[arg-type]
+                actions, values, log_probs = self.policy(obs_as_tensor(last_obs, self.device))
             actions = actions.cpu().numpy()
             clipped_actions = actions
             if isinstance(self.action_space, spaces.Box):
@@ -320,9 +323,9 @@ class PolicyGradientBase(OnPolicyAlgorithm):
                 if dones[idx] and info.get("terminal_observation") is not None and info.get("TimeLimit.truncated", False):
                     terminal_obs = self.policy.obs_to_tensor(infos[idx]["terminal_observation"])[0]
                     with th.no_grad():
-                        reward += self.gamma * float(self.policy.predict_values(terminal_obs)[0])  # type: ignore[arg-type]
+                        reward += self.gamma * float(self.policy.predict_values(terminal_obs)[0])
                 current[idx].append(
-                    (_index_obs(self._last_obs, idx), actions[idx], reward, bool(self._last_episode_starts[idx]), values[idx],
+                    (_index_obs(last_obs, idx), actions[idx], reward, bool(episode_starts[idx]), values[idx],
                      log_probs[idx])
                 )
                 if dones[idx]:
@@ -346,7 +349,7 @@ class PolicyGradientBase(OnPolicyAlgorithm):
         n_transitions = sum(len(episode) for episode in episodes)
         buffer = self.rollout_buffer_class(
             n_transitions,
-            self.observation_space,  # type: ignore[arg-type]
+            self.observation_space,
             self.action_space,
             device=self.device,
             gamma=self.gamma,
@@ -514,7 +517,7 @@ class PolicyGradientBase(OnPolicyAlgorithm):
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
 
 
-def _index_obs(obs: np.ndarray | dict[str, np.ndarray], idx: int) -> np.ndarray | dict[str, np.ndarray]:
+def _index_obs(obs: np.ndarray | dict[str, np.ndarray], idx: int | np.integer) -> np.ndarray | dict[str, np.ndarray]:
     """Observation of environment ``idx``, keeping a leading axis of one (the buffer's ``n_envs``)."""
     if isinstance(obs, dict):
         return {key: value[idx : idx + 1].copy() for key, value in obs.items()}

@@ -91,6 +91,9 @@ class ActorModule(nn.Module):
     :param policy: The actor-critic policy
     """
 
+    _policy: ActorCriticPolicy
+    log_std: th.Tensor | None
+
     def __init__(self, policy: ActorCriticPolicy):
         super().__init__()
         self.features_extractor = policy.pi_features_extractor
@@ -115,9 +118,10 @@ class ActorModule(nn.Module):
         latent_pi = policy.mlp_extractor.forward_actor(features)
         mean_actions = self.action_net(latent_pi)
         # log_std is read from this module, where torch.func substitutes it
-        if isinstance(policy.action_dist, StateDependentNoiseDistribution):
-            return (mean_actions, self.log_std, latent_pi)
-        if isinstance(policy.action_dist, DiagGaussianDistribution):
+        if isinstance(policy.action_dist, (StateDependentNoiseDistribution, DiagGaussianDistribution)):
+            assert self.log_std is not None  # both Gaussians have one
+            if isinstance(policy.action_dist, StateDependentNoiseDistribution):
+                return (mean_actions, self.log_std, latent_pi)
             return (mean_actions, self.log_std)
         return (mean_actions,)
 
@@ -155,7 +159,8 @@ def kl_per_state(old: th.distributions.Distribution | list, new: th.distribution
     :param new: Distribution(s) of the policy after the step
     :return: Tensor of shape (n_states,)
     """
-    if isinstance(old, list):
+    if isinstance(old, list) or isinstance(new, list):
+        assert isinstance(old, list) and isinstance(new, list), "both or neither MultiCategorical"
         return th.stack([th.distributions.kl_divergence(o, n) for o, n in zip(old, new, strict=True)], dim=1).sum(dim=1)
     kl = th.distributions.kl_divergence(old, new)
     # Categorical gives (n_states,), Normal and Bernoulli (n_states, action_dim)

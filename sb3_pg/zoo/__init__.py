@@ -6,9 +6,11 @@ Our names carry the package's prefix (``sb3pg_vpg``, ``sb3pg_npg``, ``sb3pg_trpo
 ``sb3pg_trpo`` (ours) and ``trpo`` (sb3-contrib's) can run side by side in one command.
 """
 
+from stable_baselines3.common.base_class import BaseAlgorithm
+
 from sb3_pg import NPG, TRPO, VanillaPG
 
-ZOO_ALGOS = {"sb3pg_vpg": VanillaPG, "sb3pg_npg": NPG, "sb3pg_trpo": TRPO}
+ZOO_ALGOS: dict[str, type[BaseAlgorithm]] = {"sb3pg_vpg": VanillaPG, "sb3pg_npg": NPG, "sb3pg_trpo": TRPO}
 
 
 def register() -> None:

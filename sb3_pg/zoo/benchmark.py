@@ -30,6 +30,7 @@ import warnings
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -180,14 +181,14 @@ def collect(out: Path, specs: list[Spec], seeds: list[int]) -> dict[tuple[str, s
 
 def summarize(out: Path, runs: dict[tuple[str, str], list[dict]]) -> list[dict]:
     """Write summary.md and summary.csv; :return: the summary rows"""
-    rows = []
+    rows: list[dict[str, Any]] = []
     for (label, env), results in runs.items():
         threshold = solved_threshold(env)
         finals, reached = [], []
         for result in results:
             average_return = series(result["progress"], "rollout/ep_rew_mean")
             finals.append(average_return[-1])
-            above = np.flatnonzero(average_return > threshold) if threshold is not None else []
+            above = np.flatnonzero(average_return > threshold) if threshold is not None else np.array([], dtype=int)
             reached.append(series(result["progress"], "time/total_timesteps")[above[0]] if len(above) else math.nan)
         final_mean, final_se = _mean_se(np.array(finals))
         with warnings.catch_warnings():
@@ -210,11 +211,12 @@ def summarize(out: Path, runs: dict[tuple[str, str], list[dict]]) -> list[dict]:
              "| timesteps to solve (mean of solved) | timesteps | wall time per run (s) | FPS | mean KL per update |",
              "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
-        solved = (f"{round(r['solved_fraction'] * r['seeds'])}/{r['seeds']} (> {r['threshold']:g})"
-                  if r["threshold"] is not None else "n/a")
+        solved_text = (f"{round(r['solved_fraction'] * r['seeds'])}/{r['seeds']} (> {r['threshold']:g})"
+                       if r["threshold"] is not None else "n/a")
         to_solve = f"{r['timesteps_to_solve_mean']:.0f}" if not math.isnan(r["timesteps_to_solve_mean"]) else "-"
         lines.append(f"| {r['label']} | {r['env']} | {r['seeds']} | {r['final_return_mean']:.1f} +- {r['final_return_se']:.1f} "
-                     f"| {r['per_seed']} | {solved} | {to_solve} | {r['timesteps']} | {r['wall_time_s']:.0f} | {r['fps']:.0f} "
+                     f"| {r['per_seed']} | {solved_text} | {to_solve} | {r['timesteps']} | {r['wall_time_s']:.0f} "
+                     f"| {r['fps']:.0f} "
                      f"| {r['mean_kl']:.2g} |")
     (out / "summary.md").write_text("\n".join(lines) + "\n")
     return rows

@@ -93,7 +93,6 @@ def train(argv: list[str]) -> None:
     rl_zoo3's ``train`` with our experiment manager (default YAMLs, checked hyperparameters),
     plus ``--experiment NAME`` (a thesis experiment) and ``--progress-csv`` (log to progress.csv).
     """
-    import functools
 
     import rl_zoo3.train
 
@@ -104,7 +103,8 @@ def train(argv: list[str]) -> None:
               "  --experiment NAME  a thesis experiment (sets --algo, --env, -conf; `sb3-pg experiments` lists them)\n"
               "  --progress-csv     also write every logged value, per iteration, to progress.csv in the run folder\n")
     zoo_argv, progress_csv = _train_argv(argv)
-    rl_zoo3.train.ExperimentManager = functools.partial(SB3PGExperimentManager, progress_csv=progress_csv)
+    # rl_zoo3's train() has no hook for its manager class: the module-level name it looks up is the hook
+    rl_zoo3.train.ExperimentManager = SB3PGExperimentManager.with_options(progress_csv)  # type: ignore[misc]
     _run_with_argv("train", zoo_argv, rl_zoo3.train.train)
 
 

@@ -138,7 +138,7 @@ ZOO_SUPPLIED = {"self", "env", "tensorboard_log", "seed", "verbose", "device", "
 
 def allowed_hyperparameters(algo_class: type) -> set[str]:
     """:return: the keys a YAML entry may hold for ``algo_class``"""
-    parameters = set(inspect.signature(algo_class.__init__).parameters) - ZOO_SUPPLIED
+    parameters = set(inspect.signature(algo_class).parameters) - ZOO_SUPPLIED
     return parameters | ZOO_KEYS
 
 

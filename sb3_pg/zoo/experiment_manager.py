@@ -2,7 +2,7 @@
 
 import shutil
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 from gymnasium.error import DependencyNotInstalled
 from rl_zoo3.exp_manager import ExperimentManager
@@ -29,12 +29,21 @@ class SB3PGExperimentManager(ExperimentManager):
     also written, once per iteration, to ``progress.csv`` in the run folder.
     """
 
+    #: ``progress_csv`` when the constructor is not given one (see :meth:`with_options`)
+    default_progress_csv: ClassVar[bool] = False
+
     def __init__(self, args, algo: str, env_id: str, *positional, config: str | None = None,
-                 progress_csv: bool = False, **kwargs):
+                 progress_csv: bool | None = None, **kwargs):
         if config is None and algo in ZOO_ALGOS:
             config = str(default_config(algo))
-        super().__init__(args, algo, env_id, *positional, config=config, **kwargs)
-        self.progress_csv = progress_csv
+        kwargs["config"] = config
+        super().__init__(args, algo, env_id, *positional, **kwargs)
+        self.progress_csv = self.default_progress_csv if progress_csv is None else progress_csv
+
+    @classmethod
+    def with_options(cls, progress_csv: bool) -> type["SB3PGExperimentManager"]:
+        """:return: a subclass made with these options by default (rl_zoo3's ``train`` builds its manager itself)"""
+        return type(cls.__name__, (cls,), {"default_progress_csv": progress_csv})
 
     def learn(self, model: BaseAlgorithm) -> None:
         if self.progress_csv:

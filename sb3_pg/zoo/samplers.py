@@ -16,7 +16,7 @@ from rl_zoo3.hyperparams_opt import convert_onpolicy_params
 
 def _suggest_common(trial: optuna.Trial) -> dict[str, Any]:
     # What every policy-gradient variant here shares: GAE, batch size, the networks, the critic fit
-    params = {
+    params: dict[str, Any] = {
         "n_steps_pow": trial.suggest_int("n_steps_pow", 6, 11),
         "one_minus_gamma": trial.suggest_float("one_minus_gamma", 0.0001, 0.05, log=True),
         "one_minus_gae_lambda": trial.suggest_float("one_minus_gae_lambda", 0.001, 0.1, log=True),

@@ -23,12 +23,16 @@ import platform
 import statistics
 import time
 from pathlib import Path
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
 import torch as th
 from sb3_contrib import TRPO as ContribTRPO
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_pg import TRPO
 
@@ -41,7 +45,7 @@ def _action_dim(env_id: str) -> int:
 def build_pair(env_id: str, n_steps: int, net: list[int], seed: int = 0) -> tuple[TRPO, ContribTRPO]:
     """:return: our TRPO and sb3-contrib's, same network, batch and initial weights, settings translated"""
     policy_kwargs = dict(net_arch=dict(pi=net, vf=net))
-    common = dict(n_steps=n_steps, cg_max_steps=15, n_critic_updates=10, batch_size=128, seed=seed,
+    common: dict[str, Any] = dict(n_steps=n_steps, cg_max_steps=15, n_critic_updates=10, batch_size=128, seed=seed,
                   learning_rate=1e-3, policy_kwargs=policy_kwargs)
     # sb3-contrib's KL is per action dimension: its KL and damping x d give ours the same update
     d = _action_dim(env_id)
@@ -53,7 +57,13 @@ def build_pair(env_id: str, n_steps: int, net: list[int], seed: int = 0) -> tupl
     return ours, theirs
 
 
-def _start(model) -> object:
+def _vec_env(model: BaseAlgorithm) -> VecEnv:
+    env = model.get_env()
+    assert env is not None, "built with an env"
+    return env
+
+
+def _start(model: BaseAlgorithm) -> BaseCallback:
     _, callback = model._setup_learn(10**12, None)
     callback.on_training_start(locals(), globals())
     return callback
@@ -104,11 +114,12 @@ def iteration_times(env_id: str, n_steps: int, iterations: int, net: list[int]) 
         "contrib_rollout", "contrib_policy_step", "contrib_train")}
     for i in range(iterations + 1):
         row = {
-            "ceiling_rollout": _timed(lambda: ceiling.collect_rollouts(ceiling.env, callbacks[id(ceiling)],
+            "ceiling_rollout": _timed(lambda: ceiling.collect_rollouts(_vec_env(ceiling), callbacks[id(ceiling)],
                                                                        ceiling.rollout_buffer, n_steps)),
-            "ours_rollout": _timed(lambda: ours.collect_rollouts(ours.env, callbacks[id(ours)], ours.rollout_buffer, n_steps)),
+            "ours_rollout": _timed(lambda: ours.collect_rollouts(_vec_env(ours), callbacks[id(ours)], ours.rollout_buffer,
+                                                                 n_steps)),
             "ours_train": _timed(ours.train),
-            "contrib_rollout": _timed(lambda: theirs.collect_rollouts(theirs.env, callbacks[id(theirs)],
+            "contrib_rollout": _timed(lambda: theirs.collect_rollouts(_vec_env(theirs), callbacks[id(theirs)],
                                                                       theirs.rollout_buffer, n_steps)),
         }
         row["ours_policy_step"], row["ours_value_fit"] = stopwatch.times["policy_step"], stopwatch.times["value_fit"]
@@ -128,7 +139,7 @@ def iteration_times(env_id: str, n_steps: int, iterations: int, net: list[int]) 
 def update_times(env_id: str, n_steps: int, net: list[int], repeats: int) -> dict[str, float]:
     """Our update and sb3-contrib's on the same rollout and weights (median of ``repeats``)."""
     ours, theirs = build_pair(env_id, n_steps, net)
-    ours.collect_rollouts(ours.env, _start(ours), ours.rollout_buffer, n_steps)
+    ours.collect_rollouts(_vec_env(ours), _start(ours), ours.rollout_buffer, n_steps)
     _start(theirs)
     theirs.rollout_buffer = copy.deepcopy(ours.rollout_buffer)
     start_state = copy.deepcopy(ours.policy.state_dict())
@@ -168,10 +179,10 @@ def main(argv: list[str]) -> None:
              "| sb3-contrib rollout s | sb3-contrib policy step s | sb3-contrib value fit s | sb3-contrib train() s "
              "| train() ours / sb3-contrib | FPS ceiling | FPS ours | FPS sb3-contrib | ours / ceiling | sb3-contrib / ceiling |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
-    report: dict[str, object] = {"machine": _machine(), "n_steps": args.n_steps, "iterations": {}}
+    report: dict[str, Any] = {"machine": _machine(), "n_steps": args.n_steps, "iterations": {}}
     for env_id in args.envs:
         r = iteration_times(env_id, args.n_steps, args.iterations, [64, 64])
-        report["iterations"][env_id] = r  # type: ignore[index]
+        report["iterations"][env_id] = r
         lines.append(
             f"| {env_id} | {r['ceiling_rollout']:.3f} | {r['ours_rollout']:.3f} | {r['ours_policy_step']:.3f} "
             f"| {r['ours_value_fit']:.3f} | {r['ours_train']:.3f} | {r['contrib_rollout']:.3f} "
@@ -186,7 +197,7 @@ def main(argv: list[str]) -> None:
         report["scaling"] = []
         for n_steps, net in ((2048, [64, 64]), (8192, [64, 64]), (32768, [64, 64]), (2048, [256, 256])):
             r = update_times(args.scaling_env, n_steps, net, args.repeats)
-            report["scaling"].append({"n_steps": n_steps, "net": net, **r})  # type: ignore[union-attr]
+            report["scaling"].append({"n_steps": n_steps, "net": net, **r})
             lines.append(f"| {n_steps} | {'-'.join(map(str, net))} | {r['parameters']} | {r['ours_train']:.3f} "
                          f"| {r['contrib_train']:.3f} | {r['ours_train'] / r['contrib_train']:.2f} "
                          f"| {1000 * r['ours_train'] / n_steps:.4f} |")
