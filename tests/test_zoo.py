@@ -238,7 +238,7 @@ def test_contrib_trpo_keeps_its_rl_zoo_name(tmp_path, monkeypatch):
     assert type(ContribTRPO.load(tmp_path / "logs" / "trpo" / "CartPole-v1_1" / "CartPole-v1.zip")) is ContribTRPO
 
 
-def test_wheel_ships_the_yamls(tmp_path):
+def test_wheel_ships_the_yamls_and_one_version(tmp_path):
     built = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(tmp_path), str(REPO)],
                            capture_output=True, text=True, timeout=300)
     assert built.returncode == 0, built.stderr[-2000:]
@@ -247,6 +247,12 @@ def test_wheel_ships_the_yamls(tmp_path):
     shipped = {f"sb3_pg/zoo_hyperparams/{path.relative_to(hyperparams_dir())}" for path in hyperparams_dir().rglob("*.yml")}
     assert shipped and shipped <= names
     assert "sb3_pg/zoo/cli.py" in names
+    # The version is written once, in sb3_pg/version.txt, and the wheel, the package and its metadata agree
+    import sb3_pg
+
+    version = (REPO / "sb3_pg" / "version.txt").read_text().strip()
+    assert "sb3_pg/version.txt" in names and wheel.name.startswith(f"sb3_pg-{version}-")
+    assert sb3_pg.__version__ == version
 
 
 def test_tensorboard_subproc_envs_and_progress_bar_flags(tmp_path):

@@ -207,7 +207,9 @@ def summarize(out: Path, runs: dict[tuple[str, str], list[dict]]) -> list[dict]:
         writer = csv.DictWriter(f, fieldnames=list(rows[0]) if rows else ["label"])
         writer.writeheader()
         writer.writerows(rows)
-    lines = ["| configuration | env | seeds | final AverageReturn (mean +- s.e.) | per seed | solved (threshold) "
+    # A title, so that the docs build the summary as a page of its own
+    lines = [f"# Benchmark summary: {out.name}", "",
+             "| configuration | env | seeds | final AverageReturn (mean +- s.e.) | per seed | solved (threshold) "
              "| timesteps to solve (mean of solved) | timesteps | wall time per run (s) | FPS | mean KL per update |",
              "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:

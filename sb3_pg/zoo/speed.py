@@ -204,6 +204,7 @@ def main(argv: list[str]) -> None:
             print(lines[-1], flush=True)
     text = "\n".join(lines) + "\n"
     if args.out is not None:
+        text = "# Speed: sb3-pg speed\n\n" + text  # a title, for the docs' page
         args.out.mkdir(parents=True, exist_ok=True)
         (args.out / "speed.md").write_text(text)
         (args.out / "speed.json").write_text(json.dumps(report, indent=1))
