@@ -57,6 +57,8 @@ class TRPO(NPG):
     :param batch_size: Minibatch size of the Adam value fit
     :param use_sde: Whether to use generalized State Dependent Exploration (gSDE)
     :param sde_sample_freq: Sample a new noise matrix every n steps when using gSDE
+    :param batched_rollout: Actions from the actor alone each step, values and log-probabilities
+        for the whole batch afterwards (faster, same batch); ``False``: SB3's ``collect_rollouts``
     :param rollout_buffer_class: Rollout buffer class to use. If ``None``, it will be automatically selected.
     :param rollout_buffer_kwargs: Keyword arguments to pass to the rollout buffer on creation.
     :param stats_window_size: Window size for the rollout logging (the thesis's AverageReturn uses 100)
@@ -92,6 +94,7 @@ class TRPO(NPG):
         batch_size: int = 128,
         use_sde: bool = False,
         sde_sample_freq: int = -1,
+        batched_rollout: bool = True,
         rollout_buffer_class: type[RolloutBuffer] | None = None,
         rollout_buffer_kwargs: dict[str, Any] | None = None,
         stats_window_size: int = 100,
@@ -132,6 +135,7 @@ class TRPO(NPG):
             step_schedule="constant",
             use_sde=use_sde,
             sde_sample_freq=sde_sample_freq,
+            batched_rollout=batched_rollout,
             rollout_buffer_class=rollout_buffer_class,
             rollout_buffer_kwargs=rollout_buffer_kwargs,
             stats_window_size=stats_window_size,

@@ -27,6 +27,7 @@ from torch import nn
 from sb3_pg.common.buffers import VALUE_TARGETS, PGDictRolloutBuffer, PGRolloutBuffer
 from sb3_pg.common.natural_gradient import assign_flat_parameters, flat_grad, flat_parameters
 from sb3_pg.common.policy_parts import actor_parameters, critic_parameters, distribution_inputs, kl_per_state, torch_distribution
+from sb3_pg.common.rollout import ActionSampler, env_actions, fill_values_and_log_probs, predict_values, stack_observations
 from sb3_pg.common.schedules import StepSizeSchedule, validate_step_size
 from sb3_pg.common.validation import check_positive_int, check_unit_interval
 from sb3_pg.common.value_fitting import VALUE_FITTERS, fit_full_batch_lbfgs, fit_minibatch_adam, make_adam, value_loss
@@ -85,6 +86,10 @@ class PolicyGradientBase(OnPolicyAlgorithm):
     :param schedule_delta: ``delta`` of the harmonic schedule
     :param use_sde: Whether to use generalized State Dependent Exploration (gSDE)
     :param sde_sample_freq: Sample a new noise matrix every n steps when using gSDE
+    :param batched_rollout: Sample each step's action with the actor alone and compute the
+        values and log-probabilities for the whole batch after the last step (same batch as
+        SB3's rollout, faster); ``False``: SB3's ``collect_rollouts``, which runs the whole
+        policy every step
     :param rollout_buffer_class: Rollout buffer class to use. If ``None``, it will be automatically selected.
     :param rollout_buffer_kwargs: Keyword arguments to pass to the rollout buffer on creation.
     :param stats_window_size: Window size for the rollout logging, specifying the number of episodes to average
@@ -122,6 +127,7 @@ class PolicyGradientBase(OnPolicyAlgorithm):
         schedule_delta: int = 1,
         use_sde: bool = False,
         sde_sample_freq: int = -1,
+        batched_rollout: bool = True,
         rollout_buffer_class: type[RolloutBuffer] | None = None,
         rollout_buffer_kwargs: dict[str, Any] | None = None,
         stats_window_size: int = 100,
@@ -192,6 +198,7 @@ class PolicyGradientBase(OnPolicyAlgorithm):
             raise TypeError(f"{type(self).__name__} supports action spaces {names}; got {self.action_space}")
 
         self.batch_episodes = batch_episodes
+        self.batched_rollout = batched_rollout
         self.normalize_advantage = normalize_advantage
         self.value_target = value_target
         self.step_schedule = step_schedule
@@ -260,12 +267,72 @@ class PolicyGradientBase(OnPolicyAlgorithm):
 
     def collect_rollouts(self, env: VecEnv, callback: BaseCallback, rollout_buffer: RolloutBuffer, n_rollout_steps: int) -> bool:
         """
-        SB3's rollout of ``n_steps`` per environment, or, with ``batch_episodes``, a batch of
-        whole episodes (see :meth:`_collect_episodes`).
+        ``n_steps`` per environment (the batched rollout, or SB3's with ``batched_rollout=False``),
+        or, with ``batch_episodes``, a batch of whole episodes (see :meth:`_collect_episodes`).
         """
-        if self.batch_episodes is None:
+        if self.batch_episodes is not None:
+            return self._collect_episodes(env, callback)
+        if not self.batched_rollout:
             return super().collect_rollouts(env, callback, rollout_buffer, n_rollout_steps)
-        return self._collect_episodes(env, callback)
+        return self._collect_batched(env, callback, rollout_buffer, n_rollout_steps)
+
+    def _collect_batched(self, env: VecEnv, callback: BaseCallback, rollout_buffer: RolloutBuffer, n_rollout_steps: int) -> bool:
+        """
+        SB3's ``collect_rollouts`` with the per-step work cut to the actor: each step samples
+        the action with the actor alone (the same random numbers as ``policy(obs)``); after the
+        last step, one pass over the batch computes the values and log-probabilities, and one
+        more the values of the observations that ended in a time limit (SB3's bootstrap
+        ``r += gamma V(s_T)``) and of the last observation. The buffer, ``num_timesteps``,
+        ``ep_info_buffer``, ``_last_obs`` and ``_last_episode_starts`` end as SB3's would; callbacks
+        see the same ``locals``, except that ``values`` and ``log_probs`` are ``None`` until
+        ``on_rollout_end``.
+        """
+        assert self._last_obs is not None, "No previous observation was provided"
+        self.policy.set_training_mode(False)
+        n_steps = 0
+        rollout_buffer.reset()
+        if self.use_sde:
+            self.policy.reset_noise(env.num_envs)
+        callback.on_rollout_start()
+        sampler = ActionSampler(self.policy)
+        # Computed for the whole batch after the last step
+        values = log_probs = None
+        placeholder = th.zeros(env.num_envs)
+        # (buffer row, env index, terminal observation) of each episode cut by a time limit
+        timeouts: list[tuple[int, int, Any]] = []
+        while n_steps < n_rollout_steps:
+            if self.use_sde and self.sde_sample_freq > 0 and n_steps % self.sde_sample_freq == 0:
+                self.policy.reset_noise(env.num_envs)
+            obs_tensor = obs_as_tensor(self._last_obs, self.device)  # type: ignore[arg-type]
+            actions = sampler(obs_tensor).cpu().numpy()
+            clipped_actions = env_actions(self.policy, self.action_space, actions)
+            new_obs, rewards, dones, infos = env.step(clipped_actions)
+            self.num_timesteps += env.num_envs
+            callback.update_locals(locals())
+            if not callback.on_step():
+                return False
+            self._update_info_buffer(infos, dones)
+            n_steps += 1
+            if isinstance(self.action_space, spaces.Discrete):
+                actions = actions.reshape(-1, 1)
+            for idx, done in enumerate(dones):
+                if done and infos[idx].get("terminal_observation") is not None and infos[idx].get("TimeLimit.truncated", False):
+                    terminal_obs = infos[idx]["terminal_observation"]
+                    timeouts.append((rollout_buffer.pos, idx, terminal_obs))
+            rollout_buffer.add(self._last_obs, actions, rewards, self._last_episode_starts, placeholder, placeholder)  # type: ignore[arg-type]
+            self._last_obs = new_obs  # type: ignore[assignment]
+            self._last_episode_starts = dones
+
+        fill_values_and_log_probs(self.policy, rollout_buffer, self.action_space)
+        if timeouts:
+            rows, envs, terminal = zip(*timeouts, strict=True)
+            terminal_values = predict_values(self.policy, stack_observations(list(terminal)), self.device).cpu().numpy()
+            rollout_buffer.rewards[list(rows), list(envs)] += self.gamma * terminal_values
+        values = predict_values(self.policy, new_obs, self.device)  # type: ignore[arg-type]
+        rollout_buffer.compute_returns_and_advantage(last_values=values, dones=dones)
+        callback.update_locals(locals())
+        callback.on_rollout_end()
+        return True
 
     def _collect_episodes(self, env: VecEnv, callback: BaseCallback) -> bool:
         """
@@ -275,7 +342,11 @@ class PolicyGradientBase(OnPolicyAlgorithm):
         All environments start a fresh episode; each starts another while fewer than
         ``batch_episodes`` have been started. An environment whose episode was not started
         within the count keeps stepping (a ``VecEnv`` steps all environments) until the others
-        finish, and those steps are discarded; ``num_timesteps`` counts them all.
+        finish, and those steps are discarded (``rollout/discarded_steps``); ``num_timesteps``
+        counts them all. Actions come from the actor alone
+        (:class:`~sb3_pg.common.rollout.ActionSampler`, or ``policy(obs)`` with
+        ``batched_rollout=False``); the kept transitions are selected, and their values and
+        log-probabilities computed, for the whole batch at once.
         """
         assert self.batch_episodes is not None
         n_envs = env.num_envs
@@ -286,67 +357,73 @@ class PolicyGradientBase(OnPolicyAlgorithm):
         if self.use_sde:
             self.policy.reset_noise(n_envs)
         callback.on_rollout_start()
+        sampler = ActionSampler(self.policy)
 
         active = np.arange(n_envs) < self.batch_episodes
         n_started = int(active.sum())
-        current: list[list[tuple]] = [[] for _ in range(n_envs)]
-        episodes: list[list[tuple]] = []
+        # Per step, for all envs: what the buffer may keep, and whether it is kept
+        steps: dict[str, list] = {"obs": [], "actions": [], "rewards": [], "dones": [], "kept": []}
+        terminal: dict[tuple[int, int], Any] = {}  # (step, env) -> terminal observation, time limits only
         n_steps = 0
         while active.any():
-            last_obs, episode_starts = self._last_obs, self._last_episode_starts
-            assert last_obs is not None and episode_starts is not None
             if self.use_sde and self.sde_sample_freq > 0 and n_steps % self.sde_sample_freq == 0:
                 self.policy.reset_noise(n_envs)
-            with th.no_grad():
-                actions, values, log_probs = self.policy(obs_as_tensor(last_obs, self.device))
-            actions = actions.cpu().numpy()
-            clipped_actions = actions
-            if isinstance(self.action_space, spaces.Box):
-                if self.policy.squash_output:
-                    clipped_actions = self.policy.unscale_action(clipped_actions)
-                else:
-                    clipped_actions = np.clip(actions, self.action_space.low, self.action_space.high)
+            obs_tensor = obs_as_tensor(self._last_obs, self.device)  # type: ignore[arg-type]
+            if self.batched_rollout:
+                actions = sampler(obs_tensor).cpu().numpy()
+            else:
+                with th.no_grad():
+                    actions = self.policy(obs_tensor)[0].cpu().numpy()
+            clipped_actions = env_actions(self.policy, self.action_space, actions)
             new_obs, rewards, dones, infos = env.step(clipped_actions)
             self.num_timesteps += n_envs
             callback.update_locals(locals())
             if not callback.on_step():
                 return False
-            n_steps += 1
             stepped = np.flatnonzero(active)
             self._update_info_buffer([infos[i] for i in stepped], dones[stepped])
-            if isinstance(self.action_space, spaces.Discrete):
-                actions = actions.reshape(-1, 1)
-            for idx in stepped:
-                reward = float(rewards[idx])
-                # Time-limit truncation: bootstrap with the value of the final state (as SB3)
+            for idx in np.flatnonzero(dones & active):
                 info = infos[idx]
-                if dones[idx] and info.get("terminal_observation") is not None and info.get("TimeLimit.truncated", False):
-                    terminal_obs = self.policy.obs_to_tensor(infos[idx]["terminal_observation"])[0]
-                    with th.no_grad():
-                        reward += self.gamma * float(self.policy.predict_values(terminal_obs)[0])
-                current[idx].append(
-                    (_index_obs(last_obs, idx), actions[idx], reward, bool(episode_starts[idx]), values[idx],
-                     log_probs[idx])
-                )
-                if dones[idx]:
-                    episodes.append(current[idx])
-                    current[idx] = []
-                    if n_started < self.batch_episodes:
-                        n_started += 1
-                    else:
-                        active[idx] = False
+                if info.get("terminal_observation") is not None and info.get("TimeLimit.truncated", False):
+                    terminal[(n_steps, int(idx))] = info["terminal_observation"]
+            for key, value in zip(steps, (self._last_obs, actions, rewards, dones, active.copy()), strict=True):
+                steps[key].append(value)
+            n_steps += 1
+            for idx in np.flatnonzero(dones & active):
+                if n_started < self.batch_episodes:
+                    n_started += 1
+                else:
+                    active[idx] = False
             self._last_obs = new_obs  # type: ignore[assignment]
             self._last_episode_starts = dones
 
-        self.rollout_buffer = self._buffer_from_episodes(episodes)
+        self.rollout_buffer = self._buffer_from_steps(steps, terminal)
+        self.logger.record("rollout/discarded_steps", n_steps * n_envs - self.rollout_buffer.buffer_size)
         callback.update_locals(locals())
         callback.on_rollout_end()
         return True
 
-    def _buffer_from_episodes(self, episodes: list[list[tuple]]) -> RolloutBuffer:
-        """A one-env buffer holding ``episodes`` back to back, with returns and advantages computed."""
+    def _buffer_from_steps(self, steps: dict[str, list], terminal: dict[tuple[int, int], Any]) -> RolloutBuffer:
+        """
+        A one-env buffer holding the kept transitions, each env's in its time order (whole
+        episodes, back to back), with values, log-probabilities, timeout bootstraps, returns and
+        advantages computed for the whole batch.
+
+        :param steps: Per step, for all envs: ``obs``, ``actions``, ``rewards``, ``dones`` and
+            ``kept`` (whether the step belongs to a counted episode)
+        :param terminal: ``(step, env) -> terminal observation`` where a time limit ended a kept episode
+        """
         assert self.rollout_buffer_class is not None
-        n_transitions = sum(len(episode) for episode in episodes)
+        kept = np.stack(steps["kept"])  # (T, n_envs)
+        dones = np.stack(steps["dones"])
+        # Env-major order: each env's transitions in time order, so its episodes stay whole
+        order = np.argwhere(kept.T)  # rows (env, step), sorted
+        env_index, step_index = order[:, 0], order[:, 1]
+
+        def select(per_step: list) -> np.ndarray:
+            return np.stack(per_step)[step_index, env_index]
+
+        n_transitions = len(order)
         buffer = self.rollout_buffer_class(
             n_transitions,
             self.observation_space,
@@ -357,9 +434,26 @@ class PolicyGradientBase(OnPolicyAlgorithm):
             n_envs=1,
             **self.rollout_buffer_kwargs,
         )
-        for episode in episodes:
-            for t, (obs, action, reward, _, value, log_prob) in enumerate(episode):
-                buffer.add(obs, action[None], np.array([reward]), np.array([t == 0]), value[None], log_prob[None])
+        if isinstance(self.observation_space, spaces.Dict):
+            for key in buffer.observations:
+                values = select([obs[key] for obs in steps["obs"]])
+                buffer.observations[key][:] = values.reshape(buffer.observations[key].shape)
+        else:
+            buffer.observations[:] = select(steps["obs"]).reshape(buffer.observations.shape)
+        buffer.actions[:] = select(steps["actions"]).reshape(buffer.actions.shape)
+        rewards = select(steps["rewards"]).astype(np.float32)
+        # A kept transition starts an episode at the env's first step or after its last done
+        previous_done = np.vstack([np.ones((1, dones.shape[1]), dtype=bool), dones[:-1]])
+        buffer.episode_starts[:, 0] = previous_done[step_index, env_index]
+        buffer.pos, buffer.full = n_transitions, True
+        fill_values_and_log_probs(self.policy, buffer, self.action_space)
+        if terminal:
+            # Time-limit truncation: bootstrap with the value of the final state (as SB3)
+            row_of = {(int(t), int(e)): row for row, (e, t) in enumerate(order)}
+            rows = [row_of[key] for key in terminal]
+            terminal_values = predict_values(self.policy, stack_observations(list(terminal.values())), self.device)
+            rewards[rows] += self.gamma * terminal_values.cpu().numpy()
+        buffer.rewards[:, 0] = rewards
         # Every episode is complete: the step after the last one is an episode start
         buffer.compute_returns_and_advantage(last_values=th.zeros(1), dones=np.ones(1, dtype=bool))
         return buffer
@@ -516,9 +610,3 @@ class PolicyGradientBase(OnPolicyAlgorithm):
         self.logger.record("train/skipped_value_fits", self.n_skipped_value_fits)
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
 
-
-def _index_obs(obs: np.ndarray | dict[str, np.ndarray], idx: int | np.integer) -> np.ndarray | dict[str, np.ndarray]:
-    """Observation of environment ``idx``, keeping a leading axis of one (the buffer's ``n_envs``)."""
-    if isinstance(obs, dict):
-        return {key: value[idx : idx + 1].copy() for key, value in obs.items()}
-    return obs[idx : idx + 1].copy()

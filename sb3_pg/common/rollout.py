@@ -1,0 +1,122 @@
+"""
+The batched rollout's pieces: per step, the actor alone samples the action; after the last
+step, the critic's values (timeout bootstraps and the last observation included) and the
+log-probabilities of the taken actions come from one pass over the whole batch. Values and
+log-probabilities under an unchanged policy do not depend on when they are computed.
+"""
+
+from typing import Any
+
+import numpy as np
+import torch as th
+import torch.nn.functional as F
+from gymnasium import spaces
+from stable_baselines3.common.buffers import DictRolloutBuffer, RolloutBuffer
+from stable_baselines3.common.distributions import CategoricalDistribution, DiagGaussianDistribution
+from stable_baselines3.common.policies import ActorCriticPolicy
+from stable_baselines3.common.type_aliases import PyTorchObs
+from stable_baselines3.common.utils import obs_as_tensor
+
+from sb3_pg.common.policy_parts import ActorModule
+
+
+class ActionSampler:
+    """
+    ``obs -> actions`` with the actor alone: what ``policy(obs)`` samples, drawing the same
+    random numbers in the same order, without the critic, the log-probability or (for diagonal
+    Gaussian and Categorical actions) SB3's distribution object. Other distributions (gSDE,
+    squashed Gaussians, MultiCategorical, Bernoulli) sample through SB3's own distribution.
+
+    :param policy: The actor-critic policy
+    """
+
+    def __init__(self, policy: ActorCriticPolicy):
+        self.policy = policy
+        self.actor = ActorModule(policy)
+        distribution = policy.action_dist
+        # Exact types: subclasses (gSDE's squashed variants) sample differently
+        if type(distribution) is DiagGaussianDistribution and not policy.squash_output:
+            self.kind = "diag_gaussian"
+        elif type(distribution) is CategoricalDistribution:
+            self.kind = "categorical"
+        else:
+            self.kind = "sb3"
+
+    @th.no_grad()
+    def __call__(self, obs: PyTorchObs) -> th.Tensor:
+        """
+        :param obs: Observations (a batch, as tensors)
+        :return: Sampled actions, shaped as ``policy(obs)`` shapes them
+        """
+        inputs = self.actor(obs)
+        if self.kind == "diag_gaussian":
+            mean, log_std = inputs
+            # torch's Normal(mean, std).rsample(), op for op
+            std = th.ones_like(mean) * log_std.exp()
+            return mean + th.empty_like(mean).normal_() * std
+        if self.kind == "categorical":
+            # torch's Categorical(logits=...).sample(), op for op
+            logits = inputs[0] - inputs[0].logsumexp(dim=-1, keepdim=True)
+            return th.multinomial(F.softmax(logits, dim=-1), 1, True).T.reshape(-1)
+        actions = self.policy.action_dist.proba_distribution(*inputs).get_actions()
+        return actions.reshape((-1, *self.policy.action_space.shape))  # type: ignore[misc]
+
+
+def env_actions(policy: ActorCriticPolicy, action_space: spaces.Space, actions: np.ndarray, clip: bool = True) -> np.ndarray:
+    """
+    What SB3's rollout sends to ``env.step``: Box actions unscaled from ``[-1, 1]`` for a squashing
+    policy, else clipped to the bounds (unless ``clip`` is off); other actions as sampled.
+
+    :param policy: The policy that sampled ``actions``
+    :param action_space: The env's action space
+    :param actions: Sampled actions
+    :param clip: Clip Box actions to the bounds
+    :return: The actions for ``env.step``
+    """
+    if isinstance(action_space, spaces.Box):
+        if policy.squash_output:
+            return policy.unscale_action(actions)
+        if clip:
+            return np.clip(actions, action_space.low, action_space.high)
+    return actions
+
+
+def _flat(array: np.ndarray, n: int) -> np.ndarray:
+    return array[:n].reshape(-1, *array.shape[2:])
+
+
+def stack_observations(observations: list[Any]) -> np.ndarray | dict[str, np.ndarray]:
+    """:return: single observations (arrays, or dicts of arrays) stacked along a new first axis"""
+    if isinstance(observations[0], dict):
+        return {key: np.stack([obs[key] for obs in observations]) for key in observations[0]}
+    return np.stack(observations)
+
+
+@th.no_grad()
+def predict_values(policy: ActorCriticPolicy, obs: np.ndarray | dict[str, np.ndarray], device: th.device) -> th.Tensor:
+    """:return: the critic's values of a batch of numpy observations, flat"""
+    return policy.predict_values(obs_as_tensor(obs, device)).flatten()
+
+
+@th.no_grad()
+def fill_values_and_log_probs(policy: ActorCriticPolicy, buffer: RolloutBuffer, action_space: spaces.Space) -> None:
+    """
+    Write the critic's values and the log-probabilities of the stored actions into a filled
+    buffer, with one ``evaluate_actions`` pass over all of it.
+
+    :param policy: The policy that collected the buffer, unchanged since
+    :param buffer: A full rollout buffer (``buffer.full``), not yet flattened by ``get()``
+    :param action_space: The env's action space
+    """
+    n_steps, n_envs = buffer.buffer_size, buffer.n_envs
+    if isinstance(buffer, DictRolloutBuffer):
+        obs: Any = {key: _flat(value, n_steps) for key, value in buffer.observations.items()}
+    else:
+        obs = _flat(buffer.observations, n_steps)
+    # As the buffer's get() hands them to training: float32 (MultiBinary's are stored as int8)
+    actions = th.as_tensor(_flat(buffer.actions, n_steps).astype(np.float32, copy=False), device=policy.device)
+    if isinstance(action_space, spaces.Discrete):
+        actions = actions.long().flatten()
+    values, log_probs, _ = policy.evaluate_actions(obs_as_tensor(obs, policy.device), actions)
+    buffer.values[:] = values.reshape(n_steps, n_envs).cpu().numpy()
+    buffer.log_probs[:] = log_probs.reshape(n_steps, n_envs).cpu().numpy()
