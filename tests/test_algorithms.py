@@ -17,7 +17,7 @@ ALGOS = [VanillaPG, NPG, TRPO]
 
 
 class DummyMultiEnv(gym.Env):
-    """Random observations, action space chosen by the test."""
+    """Random observations (from the env's seeded generator), action space chosen by the test."""
 
     def __init__(self, action_space):
         self.observation_space = gym.spaces.Box(-1, 1, (3,), dtype=np.float32)
@@ -27,11 +27,11 @@ class DummyMultiEnv(gym.Env):
     def reset(self, seed=None, options=None):
         super().reset(seed=seed)
         self._t = 0
-        return self.observation_space.sample(), {}
+        return self.np_random.uniform(-1, 1, 3).astype(np.float32), {}
 
     def step(self, action):
         self._t += 1
-        return self.observation_space.sample(), float(self.np_random.normal()), False, self._t >= 20, {}
+        return self.np_random.uniform(-1, 1, 3).astype(np.float32), float(self.np_random.normal()), False, self._t >= 20, {}
 
 
 @pytest.mark.parametrize("algo", ALGOS)

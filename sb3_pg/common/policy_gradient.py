@@ -285,7 +285,7 @@ class PolicyGradientBase(OnPolicyAlgorithm):
         ``r += gamma V(s_T)``) and of the last observation. The buffer, ``num_timesteps``,
         ``ep_info_buffer``, ``_last_obs`` and ``_last_episode_starts`` end as SB3's would; callbacks
         see the same ``locals``, except that ``values`` and ``log_probs`` are ``None`` until
-        ``on_rollout_end``.
+        ``on_rollout_end`` (and ``terminal_value`` stays ``None``).
         """
         assert self._last_obs is not None, "No previous observation was provided"
         self.policy.set_training_mode(False)
@@ -318,6 +318,7 @@ class PolicyGradientBase(OnPolicyAlgorithm):
             for idx, done in enumerate(dones):
                 if done and infos[idx].get("terminal_observation") is not None and infos[idx].get("TimeLimit.truncated", False):
                     terminal_obs = infos[idx]["terminal_observation"]
+                    terminal_value = None  # computed in batch with the others, after the last step
                     timeouts.append((rollout_buffer.pos, idx, terminal_obs))
             rollout_buffer.add(self._last_obs, actions, rewards, self._last_episode_starts, placeholder, placeholder)  # type: ignore[arg-type]
             self._last_obs = new_obs  # type: ignore[assignment]
