@@ -27,7 +27,14 @@ from torch import nn
 from sb3_pg.common.buffers import VALUE_TARGETS, PGDictRolloutBuffer, PGRolloutBuffer
 from sb3_pg.common.natural_gradient import assign_flat_parameters, flat_grad, flat_parameters
 from sb3_pg.common.policy_parts import actor_parameters, critic_parameters, distribution_inputs, kl_per_state, torch_distribution
-from sb3_pg.common.rollout import ActionSampler, env_actions, fill_values_and_log_probs, predict_values, stack_observations
+from sb3_pg.common.rollout import (
+    ActionSampler,
+    add_transition,
+    env_actions,
+    fill_values_and_log_probs,
+    predict_values,
+    stack_observations,
+)
 from sb3_pg.common.schedules import StepSizeSchedule, validate_step_size
 from sb3_pg.common.validation import check_positive_int, check_unit_interval
 from sb3_pg.common.value_fitting import VALUE_FITTERS, fit_full_batch_lbfgs, fit_minibatch_adam, make_adam, value_loss
@@ -297,7 +304,6 @@ class PolicyGradientBase(OnPolicyAlgorithm):
         sampler = ActionSampler(self.policy)
         # Computed for the whole batch after the last step
         values = log_probs = None
-        placeholder = th.zeros(env.num_envs)
         # (buffer row, env index, terminal observation) of each episode cut by a time limit
         timeouts: list[tuple[int, int, Any]] = []
         while n_steps < n_rollout_steps:
@@ -320,7 +326,7 @@ class PolicyGradientBase(OnPolicyAlgorithm):
                     terminal_obs = infos[idx]["terminal_observation"]
                     terminal_value = None  # computed in batch with the others, after the last step
                     timeouts.append((rollout_buffer.pos, idx, terminal_obs))
-            rollout_buffer.add(self._last_obs, actions, rewards, self._last_episode_starts, placeholder, placeholder)  # type: ignore[arg-type]
+            add_transition(rollout_buffer, self._last_obs, actions, rewards, self._last_episode_starts)  # type: ignore[arg-type]
             self._last_obs = new_obs  # type: ignore[assignment]
             self._last_episode_starts = dones
 

@@ -81,6 +81,31 @@ def env_actions(policy: ActorCriticPolicy, action_space: spaces.Space, actions: 
     return actions
 
 
+def add_transition(buffer: RolloutBuffer, obs: Any, action: np.ndarray, reward: np.ndarray, episode_start: np.ndarray) -> None:
+    """
+    ``buffer.add`` without the per-step value and log-probability (filled in batch afterwards):
+    the same arrays, written in place, without SB3's per-step tensor copies.
+
+    :param buffer: A ``RolloutBuffer`` or ``DictRolloutBuffer``
+    :param obs: Observations of all envs (array, or dict of arrays)
+    :param action: Actions of all envs
+    :param reward: Rewards of all envs
+    :param episode_start: Whether each env's observation starts an episode
+    """
+    pos = buffer.pos
+    if isinstance(buffer, DictRolloutBuffer):
+        for key, storage in buffer.observations.items():
+            storage[pos] = np.reshape(obs[key], storage.shape[1:])
+    else:
+        buffer.observations[pos] = np.reshape(obs, buffer.observations.shape[1:])
+    buffer.actions[pos] = np.reshape(action, buffer.actions.shape[1:])
+    buffer.rewards[pos] = reward
+    buffer.episode_starts[pos] = episode_start
+    buffer.pos += 1
+    if buffer.pos == buffer.buffer_size:
+        buffer.full = True
+
+
 def _flat(array: np.ndarray, n: int) -> np.ndarray:
     return array[:n].reshape(-1, *array.shape[2:])
 

@@ -32,9 +32,11 @@ from sb3_contrib import TRPO as ContribTRPO
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.utils import obs_as_tensor
 from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_pg import TRPO
+from sb3_pg.common.rollout import ActionSampler
 
 
 def _action_dim(env_id: str) -> int:
@@ -102,6 +104,23 @@ def _contrib_policy_step(theirs: ContribTRPO) -> float:
     return seconds
 
 
+def floor_times(model: TRPO, n_steps: int) -> dict[str, float]:
+    """
+    Seconds for ``n_steps`` of what a rollout cannot avoid: ``env.step`` alone (same wrappers,
+    actions sampled beforehand) and one actor forward with sampling per step (a one-env batch).
+    """
+    env = make_vec_env(model.env.envs[0].spec.id, n_envs=1, seed=7)  # type: ignore[union-attr]
+    env.reset()
+    actions = [np.array([env.action_space.sample()]) for _ in range(n_steps)]
+    env_step = _timed(lambda: [env.step(a) for a in actions])
+    sampler = ActionSampler(model.policy)
+    first = env.reset()
+    assert isinstance(first, np.ndarray), "Box or Discrete observations"
+    obs = obs_as_tensor(first, model.device)
+    actor = _timed(lambda: [sampler(obs).cpu().numpy() for _ in range(n_steps)])
+    return {"env_step": env_step, "actor": actor}
+
+
 def iteration_times(env_id: str, n_steps: int, iterations: int, net: list[int]) -> dict[str, float]:
     """Median seconds per iteration of each phase (the first iteration is a warm-up and not counted)."""
     ours, theirs = build_pair(env_id, n_steps, net)
@@ -111,7 +130,7 @@ def iteration_times(env_id: str, n_steps: int, iterations: int, net: list[int]) 
     stopwatch = _Stopwatch(ours)
     samples: dict[str, list[float]] = {key: [] for key in (
         "ceiling_rollout", "ours_rollout", "ours_policy_step", "ours_value_fit", "ours_train",
-        "contrib_rollout", "contrib_policy_step", "contrib_train")}
+        "contrib_rollout", "contrib_policy_step", "contrib_train", "env_step", "actor")}
     for i in range(iterations + 1):
         row = {
             "ceiling_rollout": _timed(lambda: ceiling.collect_rollouts(_vec_env(ceiling), callbacks[id(ceiling)],
@@ -125,6 +144,7 @@ def iteration_times(env_id: str, n_steps: int, iterations: int, net: list[int]) 
         row["ours_policy_step"], row["ours_value_fit"] = stopwatch.times["policy_step"], stopwatch.times["value_fit"]
         row["contrib_policy_step"] = _contrib_policy_step(theirs)
         row["contrib_train"] = _timed(theirs.train)
+        row.update(floor_times(ours, n_steps))
         if i > 0:
             for key, value in row.items():
                 samples[key].append(value)
@@ -133,6 +153,7 @@ def iteration_times(env_id: str, n_steps: int, iterations: int, net: list[int]) 
     for who in ("ours", "contrib"):
         result[f"{who}_fps"] = n_steps / (result[f"{who}_rollout"] + result[f"{who}_train"])
     result["ceiling_fps"] = n_steps / result["ceiling_rollout"]
+    result["floor"] = result["env_step"] + result["actor"]
     return result
 
 
@@ -177,8 +198,9 @@ def main(argv: list[str]) -> None:
              f"{args.iterations} iterations.", "",
              "| env | SB3 rollout (ceiling) s | ours rollout s | ours policy step s | ours value fit s | ours train() s "
              "| sb3-contrib rollout s | sb3-contrib policy step s | sb3-contrib value fit s | sb3-contrib train() s "
-             "| train() ours / sb3-contrib | FPS ceiling | FPS ours | FPS sb3-contrib | ours / ceiling | sb3-contrib / ceiling |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "| train() ours / sb3-contrib | FPS ceiling | FPS ours | FPS sb3-contrib | ours / ceiling | sb3-contrib / ceiling "
+             "| FPS ours / sb3-contrib |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     report: dict[str, Any] = {"machine": _machine(), "n_steps": args.n_steps, "iterations": {}}
     for env_id in args.envs:
         r = iteration_times(env_id, args.n_steps, args.iterations, [64, 64])
@@ -188,7 +210,18 @@ def main(argv: list[str]) -> None:
             f"| {r['ours_value_fit']:.3f} | {r['ours_train']:.3f} | {r['contrib_rollout']:.3f} "
             f"| {r['contrib_policy_step']:.3f} | {r['contrib_value_fit']:.3f} | {r['contrib_train']:.3f} "
             f"| {r['ours_train'] / r['contrib_train']:.2f} | {r['ceiling_fps']:.0f} | {r['ours_fps']:.0f} "
-            f"| {r['contrib_fps']:.0f} | {r['ours_fps'] / r['ceiling_fps']:.2f} | {r['contrib_fps'] / r['ceiling_fps']:.2f} |")
+            f"| {r['contrib_fps']:.0f} | {r['ours_fps'] / r['ceiling_fps']:.2f} | {r['contrib_fps'] / r['ceiling_fps']:.2f} "
+            f"| {r['ours_fps'] / r['contrib_fps']:.2f} |")
+        print(lines[-1], flush=True)
+    lines += ["", "Per step (microseconds): `env.step` alone, one actor forward with sampling, their sum (the floor), "
+              "our batched rollout and SB3's `collect_rollouts` (the same batch):", "",
+              "| env | env.step | actor | floor | ours rollout | SB3 rollout | ours / floor | SB3 / floor |",
+              "|---|---|---|---|---|---|---|---|"]
+    for env_id, r in report["iterations"].items():
+        per_step = {key: 1e6 * r[key] / args.n_steps for key in ("env_step", "actor", "floor", "ours_rollout", "ceiling_rollout")}
+        lines.append(f"| {env_id} | {per_step['env_step']:.0f} | {per_step['actor']:.0f} | {per_step['floor']:.0f} "
+                     f"| {per_step['ours_rollout']:.0f} | {per_step['ceiling_rollout']:.0f} "
+                     f"| {r['ours_rollout'] / r['floor']:.2f} | {r['ceiling_rollout'] / r['floor']:.2f} |")
         print(lines[-1], flush=True)
     if args.scaling:
         lines += ["", f"Update cost (train(), median of {args.repeats}, same data and weights) on {args.scaling_env}:", "",
