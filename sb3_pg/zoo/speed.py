@@ -107,7 +107,10 @@ def _contrib_policy_step(theirs: ContribTRPO) -> float:
 def floor_times(model: TRPO, n_steps: int) -> dict[str, float]:
     """
     Seconds for ``n_steps`` of what a rollout cannot avoid: ``env.step`` alone (same wrappers,
-    actions sampled beforehand) and one actor forward with sampling per step (a one-env batch).
+    actions sampled beforehand), the actor's forward with sampling alone (a one-env batch), and
+    the two in one loop (the floor: each step's action from the actor, then ``env.step``; in one
+    loop the two evict each other from the caches, so it costs more than the sum of the two
+    measured apart).
     """
     env = make_vec_env(model.env.envs[0].spec.id, n_envs=1, seed=7)  # type: ignore[union-attr]
     env.reset()
@@ -118,7 +121,13 @@ def floor_times(model: TRPO, n_steps: int) -> dict[str, float]:
     assert isinstance(first, np.ndarray), "Box or Discrete observations"
     obs = obs_as_tensor(first, model.device)
     actor = _timed(lambda: [sampler(obs).cpu().numpy() for _ in range(n_steps)])
-    return {"env_step": env_step, "actor": actor}
+
+    def minimal_loop() -> None:
+        obs = env.reset()
+        for _ in range(n_steps):
+            obs = env.step(sampler(obs_as_tensor(obs, model.device)).cpu().numpy())[0]  # type: ignore[arg-type]
+
+    return {"env_step": env_step, "actor": actor, "floor": _timed(minimal_loop)}
 
 
 def iteration_times(env_id: str, n_steps: int, iterations: int, net: list[int]) -> dict[str, float]:
@@ -130,7 +139,7 @@ def iteration_times(env_id: str, n_steps: int, iterations: int, net: list[int]) 
     stopwatch = _Stopwatch(ours)
     samples: dict[str, list[float]] = {key: [] for key in (
         "ceiling_rollout", "ours_rollout", "ours_policy_step", "ours_value_fit", "ours_train",
-        "contrib_rollout", "contrib_policy_step", "contrib_train", "env_step", "actor")}
+        "contrib_rollout", "contrib_policy_step", "contrib_train", "env_step", "actor", "floor")}
     for i in range(iterations + 1):
         row = {
             "ceiling_rollout": _timed(lambda: ceiling.collect_rollouts(_vec_env(ceiling), callbacks[id(ceiling)],
@@ -153,7 +162,6 @@ def iteration_times(env_id: str, n_steps: int, iterations: int, net: list[int]) 
     for who in ("ours", "contrib"):
         result[f"{who}_fps"] = n_steps / (result[f"{who}_rollout"] + result[f"{who}_train"])
     result["ceiling_fps"] = n_steps / result["ceiling_rollout"]
-    result["floor"] = result["env_step"] + result["actor"]
     return result
 
 
@@ -213,9 +221,10 @@ def main(argv: list[str]) -> None:
             f"| {r['contrib_fps']:.0f} | {r['ours_fps'] / r['ceiling_fps']:.2f} | {r['contrib_fps'] / r['ceiling_fps']:.2f} "
             f"| {r['ours_fps'] / r['contrib_fps']:.2f} |")
         print(lines[-1], flush=True)
-    lines += ["", "Per step (microseconds): `env.step` alone, one actor forward with sampling, their sum (the floor), "
-              "our batched rollout and SB3's `collect_rollouts` (the same batch):", "",
-              "| env | env.step | actor | floor | ours rollout | SB3 rollout | ours / floor | SB3 / floor |",
+    lines += ["", "Per step (microseconds): `env.step` alone, the actor's forward with sampling alone, the two in one "
+              "loop (the floor), our batched rollout and SB3's `collect_rollouts` (the same batch):", "",
+              "| env | env.step | actor | floor (env.step + actor, one loop) | ours rollout | SB3 rollout | ours / floor "
+              "| SB3 / floor |",
               "|---|---|---|---|---|---|---|---|"]
     for env_id, r in report["iterations"].items():
         per_step = {key: 1e6 * r[key] / args.n_steps for key in ("env_step", "actor", "floor", "ours_rollout", "ceiling_rollout")}
