@@ -16,15 +16,15 @@ from sb3_pg.common.natural_gradient import (
     flat_parameters,
 )
 from sb3_pg.common.policy_gradient import PolicyBatch, PolicyGradientBase
-from sb3_pg.common.validation import check_positive, check_positive_int
+from sb3_pg.common.validation import check_positive, check_positive_int, check_unit_interval
 
 SelfNPG = TypeVar("SelfNPG", bound="NPG")
 
 
-def _subsample(obs: PyTorchObs, factor: int) -> PyTorchObs:
+def _rows(obs: PyTorchObs, index: slice | th.Tensor) -> PyTorchObs:
     if isinstance(obs, dict):
-        return {key: value[::factor] for key, value in obs.items()}
-    return obs[::factor]
+        return {key: value[index] for key, value in obs.items()}
+    return obs[index]
 
 
 class NPG(PolicyGradientBase):
@@ -53,6 +53,9 @@ class NPG(PolicyGradientBase):
     :param cg_residual_tol: Conjugate gradient stops once the squared residual is below this
     :param sub_sampling_factor: Fisher-vector products use every ``sub_sampling_factor``-th
         state; the gradient and every loss use the whole batch
+    :param fisher_sample_fraction: If set, Fisher-vector products use this fraction of the
+        batch's states, drawn at random at each update (the thesis's code: 0.4 for NPG, 0.5 for
+        TRPO); exclusive with ``sub_sampling_factor``
     :param value_target: ``"discounted_return"`` (thesis ``R^gamma``) or ``"lambda_return"`` (SB3)
     :param value_fitter: ``"lbfgs"`` (full batch, thesis) or ``"adam"`` (minibatches)
     :param critic_learning_rate: Learning rate of the Adam critic fit (``value_fitter="adam"``); ``None``:
@@ -65,6 +68,10 @@ class NPG(PolicyGradientBase):
     :param sde_sample_freq: Sample a new noise matrix every n steps when using gSDE
     :param batched_rollout: Actions from the actor alone each step, values and log-probabilities
         for the whole batch afterwards (faster, same batch); ``False``: SB3's ``collect_rollouts``
+    :param clip_actions: Clip Box actions to the bounds before ``env.step`` (SB3); ``False``: the raw
+        sample (the thesis's code). ``predict`` always clips
+    :param bootstrap_time_limits: Bootstrap ``gamma * V(s_T)`` where a time limit ends an episode
+        (SB3); ``False``: a time limit is terminal (the thesis's code)
     :param rollout_buffer_class: Rollout buffer class to use. If ``None``, it will be automatically selected.
     :param rollout_buffer_kwargs: Keyword arguments to pass to the rollout buffer on creation.
     :param stats_window_size: Window size for the rollout logging (the thesis's AverageReturn uses 100)
@@ -91,6 +98,7 @@ class NPG(PolicyGradientBase):
         cg_damping: float = 0.1,
         cg_residual_tol: float = 1e-10,
         sub_sampling_factor: int = 1,
+        fisher_sample_fraction: float | None = None,
         value_target: str = "discounted_return",
         value_fitter: str = "lbfgs",
         critic_learning_rate: float | Schedule | None = None,
@@ -101,6 +109,8 @@ class NPG(PolicyGradientBase):
         use_sde: bool = False,
         sde_sample_freq: int = -1,
         batched_rollout: bool = True,
+        clip_actions: bool = True,
+        bootstrap_time_limits: bool = True,
         rollout_buffer_class: type[RolloutBuffer] | None = None,
         rollout_buffer_kwargs: dict[str, Any] | None = None,
         stats_window_size: int = 100,
@@ -117,6 +127,13 @@ class NPG(PolicyGradientBase):
         check_positive("cg_damping", cg_damping, allow_zero=True)
         check_positive("cg_residual_tol", cg_residual_tol, allow_zero=True)
         check_positive_int("sub_sampling_factor", sub_sampling_factor)
+        if fisher_sample_fraction is not None:
+            check_unit_interval("fisher_sample_fraction", fisher_sample_fraction)
+            if fisher_sample_fraction == 0.0:
+                raise ValueError("fisher_sample_fraction must be in (0, 1], got 0.0")
+            if sub_sampling_factor != 1:
+                raise ValueError("fisher_sample_fraction and sub_sampling_factor > 1 both subsample the Fisher's states: set one")
+        self.fisher_sample_fraction = fisher_sample_fraction
         self.target_kl = target_kl
         self.cg_max_steps = cg_max_steps
         self.cg_damping = cg_damping
@@ -141,6 +158,8 @@ class NPG(PolicyGradientBase):
             use_sde=use_sde,
             sde_sample_freq=sde_sample_freq,
             batched_rollout=batched_rollout,
+            clip_actions=clip_actions,
+            bootstrap_time_limits=bootstrap_time_limits,
             rollout_buffer_class=rollout_buffer_class,
             rollout_buffer_kwargs=rollout_buffer_kwargs,
             stats_window_size=stats_window_size,
@@ -157,10 +176,18 @@ class NPG(PolicyGradientBase):
         # SB3's policy builds an optimizer over all its parameters; the natural step needs none
         del self.policy.optimizer
 
+    def _fisher_states(self, obs: PyTorchObs) -> PyTorchObs:
+        """The states the Fisher-vector products average over: a random fraction, a stride, or all."""
+        if self.fisher_sample_fraction is not None:
+            n = len(obs[next(iter(obs))]) if isinstance(obs, dict) else len(obs)
+            # torch's generator: seeded with the model, so reproducible
+            return _rows(obs, th.randperm(n, device=self.device)[: max(1, int(self.fisher_sample_fraction * n))])
+        return _rows(obs, slice(None, None, self.sub_sampling_factor))
+
     def _natural_direction(self, batch: PolicyBatch) -> tuple[FisherVectorProduct, ConjugateGradientResult]:
         """Solve ``(F + cg_damping I) x = g`` by conjugate gradient (Algorithm 3 line 6)."""
         fisher_vector_product = FisherVectorProduct(
-            self.policy, batch.params, _subsample(batch.observations, self.sub_sampling_factor), damping=self.cg_damping
+            self.policy, batch.params, self._fisher_states(batch.observations), damping=self.cg_damping
         )
         result = conjugate_gradient(fisher_vector_product, batch.gradient, self.cg_max_steps, self.cg_residual_tol)
         return fisher_vector_product, result

@@ -51,6 +51,8 @@ class TRPO(NPG):
         accepted step must reach
     :param sub_sampling_factor: Fisher-vector products use every ``sub_sampling_factor``-th
         state; the gradient and the line search use the whole batch
+    :param fisher_sample_fraction: If set, Fisher-vector products use this random fraction of the
+        batch's states, drawn at each update (the thesis's code: 0.5); exclusive with ``sub_sampling_factor``
     :param value_target: ``"discounted_return"`` (thesis ``R^gamma``) or ``"lambda_return"`` (SB3)
     :param value_fitter: ``"lbfgs"`` (full batch, thesis) or ``"adam"`` (minibatches, sb3-contrib)
     :param n_critic_updates: L-BFGS iterations, or Adam epochs, per iteration
@@ -59,6 +61,10 @@ class TRPO(NPG):
     :param sde_sample_freq: Sample a new noise matrix every n steps when using gSDE
     :param batched_rollout: Actions from the actor alone each step, values and log-probabilities
         for the whole batch afterwards (faster, same batch); ``False``: SB3's ``collect_rollouts``
+    :param clip_actions: Clip Box actions to the bounds before ``env.step`` (SB3); ``False``: the raw
+        sample (the thesis's code). ``predict`` always clips
+    :param bootstrap_time_limits: Bootstrap ``gamma * V(s_T)`` where a time limit ends an episode
+        (SB3); ``False``: a time limit is terminal (the thesis's code)
     :param rollout_buffer_class: Rollout buffer class to use. If ``None``, it will be automatically selected.
     :param rollout_buffer_kwargs: Keyword arguments to pass to the rollout buffer on creation.
     :param stats_window_size: Window size for the rollout logging (the thesis's AverageReturn uses 100)
@@ -88,6 +94,7 @@ class TRPO(NPG):
         line_search_max_iter: int = 16,
         accept_ratio: float = 0.1,
         sub_sampling_factor: int = 1,
+        fisher_sample_fraction: float | None = None,
         value_target: str = "discounted_return",
         value_fitter: str = "lbfgs",
         n_critic_updates: int = 10,
@@ -95,6 +102,8 @@ class TRPO(NPG):
         use_sde: bool = False,
         sde_sample_freq: int = -1,
         batched_rollout: bool = True,
+        clip_actions: bool = True,
+        bootstrap_time_limits: bool = True,
         rollout_buffer_class: type[RolloutBuffer] | None = None,
         rollout_buffer_kwargs: dict[str, Any] | None = None,
         stats_window_size: int = 100,
@@ -128,6 +137,7 @@ class TRPO(NPG):
             cg_damping=cg_damping,
             cg_residual_tol=cg_residual_tol,
             sub_sampling_factor=sub_sampling_factor,
+            fisher_sample_fraction=fisher_sample_fraction,
             value_target=value_target,
             value_fitter=value_fitter,
             n_critic_updates=n_critic_updates,
@@ -136,6 +146,8 @@ class TRPO(NPG):
             use_sde=use_sde,
             sde_sample_freq=sde_sample_freq,
             batched_rollout=batched_rollout,
+            clip_actions=clip_actions,
+            bootstrap_time_limits=bootstrap_time_limits,
             rollout_buffer_class=rollout_buffer_class,
             rollout_buffer_kwargs=rollout_buffer_kwargs,
             stats_window_size=stats_window_size,

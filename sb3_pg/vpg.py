@@ -47,6 +47,10 @@ class VanillaPG(PolicyGradientBase):
     :param sde_sample_freq: Sample a new noise matrix every n steps when using gSDE
     :param batched_rollout: Actions from the actor alone each step, values and log-probabilities
         for the whole batch afterwards (faster, same batch); ``False``: SB3's ``collect_rollouts``
+    :param clip_actions: Clip Box actions to the bounds before ``env.step`` (SB3); ``False``: the raw
+        sample (the thesis's code). ``predict`` always clips
+    :param bootstrap_time_limits: Bootstrap ``gamma * V(s_T)`` where a time limit ends an episode
+        (SB3); ``False``: a time limit is terminal (the thesis's code)
     :param rollout_buffer_class: Rollout buffer class to use. If ``None``, it will be automatically selected.
     :param rollout_buffer_kwargs: Keyword arguments to pass to the rollout buffer on creation.
     :param stats_window_size: Window size for the rollout logging (the thesis's AverageReturn uses 100)
@@ -79,6 +83,8 @@ class VanillaPG(PolicyGradientBase):
         use_sde: bool = False,
         sde_sample_freq: int = -1,
         batched_rollout: bool = True,
+        clip_actions: bool = True,
+        bootstrap_time_limits: bool = True,
         rollout_buffer_class: type[RolloutBuffer] | None = None,
         rollout_buffer_kwargs: dict[str, Any] | None = None,
         stats_window_size: int = 100,
@@ -110,6 +116,8 @@ class VanillaPG(PolicyGradientBase):
             use_sde=use_sde,
             sde_sample_freq=sde_sample_freq,
             batched_rollout=batched_rollout,
+            clip_actions=clip_actions,
+            bootstrap_time_limits=bootstrap_time_limits,
             rollout_buffer_class=rollout_buffer_class,
             rollout_buffer_kwargs=rollout_buffer_kwargs,
             stats_window_size=stats_window_size,

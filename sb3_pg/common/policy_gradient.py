@@ -97,6 +97,12 @@ class PolicyGradientBase(OnPolicyAlgorithm):
         values and log-probabilities for the whole batch after the last step (same batch as
         SB3's rollout, faster); ``False``: SB3's ``collect_rollouts``, which runs the whole
         policy every step
+    :param clip_actions: Clip Box actions to the bounds before ``env.step`` (SB3's rollout);
+        ``False`` sends the raw Gaussian sample (the thesis's code), which the buffer stores
+        either way. ``predict`` (and rl-zoo's ``enjoy``) still clip, as SB3's always do
+    :param bootstrap_time_limits: Where a time limit ends an episode, add ``gamma * V(s_T)`` to
+        the last reward (SB3's rollout); ``False`` treats it as terminal, ``V = 0`` after it (the
+        thesis's code)
     :param rollout_buffer_class: Rollout buffer class to use. If ``None``, it will be automatically selected.
     :param rollout_buffer_kwargs: Keyword arguments to pass to the rollout buffer on creation.
     :param stats_window_size: Window size for the rollout logging, specifying the number of episodes to average
@@ -135,6 +141,8 @@ class PolicyGradientBase(OnPolicyAlgorithm):
         use_sde: bool = False,
         sde_sample_freq: int = -1,
         batched_rollout: bool = True,
+        clip_actions: bool = True,
+        bootstrap_time_limits: bool = True,
         rollout_buffer_class: type[RolloutBuffer] | None = None,
         rollout_buffer_kwargs: dict[str, Any] | None = None,
         stats_window_size: int = 100,
@@ -165,6 +173,11 @@ class PolicyGradientBase(OnPolicyAlgorithm):
         self.critic_learning_rate = critic_learning_rate
         self._check_critic_learning_rate(learning_rate)
         check_positive_int("n_critic_updates", n_critic_updates)
+        if not batched_rollout and (not clip_actions or not bootstrap_time_limits):
+            raise ValueError(
+                "clip_actions=False and bootstrap_time_limits=False need the batched rollout: SB3's collect_rollouts "
+                "(batched_rollout=False) always clips and bootstraps"
+            )
         check_positive_int("batch_size", batch_size)
         if rollout_buffer_class is not None and value_target == "discounted_return":
             if not issubclass(rollout_buffer_class, (PGRolloutBuffer, PGDictRolloutBuffer)):
@@ -206,6 +219,8 @@ class PolicyGradientBase(OnPolicyAlgorithm):
 
         self.batch_episodes = batch_episodes
         self.batched_rollout = batched_rollout
+        self.clip_actions = clip_actions
+        self.bootstrap_time_limits = bootstrap_time_limits
         self.normalize_advantage = normalize_advantage
         self.value_target = value_target
         self.step_schedule = step_schedule
@@ -311,7 +326,7 @@ class PolicyGradientBase(OnPolicyAlgorithm):
                 self.policy.reset_noise(env.num_envs)
             obs_tensor = obs_as_tensor(self._last_obs, self.device)  # type: ignore[arg-type]
             actions = sampler(obs_tensor).cpu().numpy()
-            clipped_actions = env_actions(self.policy, self.action_space, actions)
+            clipped_actions = env_actions(self.policy, self.action_space, actions, clip=self.clip_actions)
             new_obs, rewards, dones, infos = env.step(clipped_actions)
             self.num_timesteps += env.num_envs
             callback.update_locals(locals())
@@ -322,7 +337,12 @@ class PolicyGradientBase(OnPolicyAlgorithm):
             if isinstance(self.action_space, spaces.Discrete):
                 actions = actions.reshape(-1, 1)
             for idx, done in enumerate(dones):
-                if done and infos[idx].get("terminal_observation") is not None and infos[idx].get("TimeLimit.truncated", False):
+                if (
+                    self.bootstrap_time_limits
+                    and done
+                    and infos[idx].get("terminal_observation") is not None
+                    and infos[idx].get("TimeLimit.truncated", False)
+                ):
                     terminal_obs = infos[idx]["terminal_observation"]
                     terminal_value = None  # computed in batch with the others, after the last step
                     timeouts.append((rollout_buffer.pos, idx, terminal_obs))
@@ -381,7 +401,7 @@ class PolicyGradientBase(OnPolicyAlgorithm):
             else:
                 with th.no_grad():
                     actions = self.policy(obs_tensor)[0].cpu().numpy()
-            clipped_actions = env_actions(self.policy, self.action_space, actions)
+            clipped_actions = env_actions(self.policy, self.action_space, actions, clip=self.clip_actions)
             new_obs, rewards, dones, infos = env.step(clipped_actions)
             self.num_timesteps += n_envs
             callback.update_locals(locals())
@@ -391,7 +411,8 @@ class PolicyGradientBase(OnPolicyAlgorithm):
             self._update_info_buffer([infos[i] for i in stepped], dones[stepped])
             for idx in np.flatnonzero(dones & active):
                 info = infos[idx]
-                if info.get("terminal_observation") is not None and info.get("TimeLimit.truncated", False):
+                truncated = info.get("terminal_observation") is not None and info.get("TimeLimit.truncated", False)
+                if self.bootstrap_time_limits and truncated:
                     terminal[(n_steps, int(idx))] = info["terminal_observation"]
             for key, value in zip(steps, (self._last_obs, actions, rewards, dones, active.copy()), strict=True):
                 steps[key].append(value)
