@@ -46,3 +46,12 @@ sb3-pg benchmark --out $B/mountaincar --n-jobs $JOBS --seeds 0 1 2 3 4 5 6 --per
 # Thesis Tables 4.2 and 4.3: TRPO on LunarLanderContinuous, 500 iterations of 10000 steps:
 # Mlp:100-50-25:elu with delta 0.001 (gamma 0.98, lambda 0.99) vs Mlp:32:elu with delta 0.01; 2 seeds
 sb3-pg benchmark --out $B/lunarlander --n-jobs $JOBS --seeds 0 1 --per-seed --runs table4.3-lunarlander table4.2-lunarlander
+
+# The batched rollout against SB3's (batched_rollout=False): the CartPole-v1 and Pendulum-v1 rows
+# of trpo_vs_contrib again, 10 seeds
+sb3-pg benchmark --out $B/batched_rollout --n-jobs $JOBS --seeds 0 1 2 3 4 5 6 7 8 9 -n 100000 --x-axis timesteps --runs \
+  sb3pg_trpo:CartPole-v1@$Z/sb3pg_trpo.yml "sb3pg_trpo:CartPole-v1@$Z/sb3pg_trpo.yml+batched_rollout=False" \
+  sb3pg_trpo:Pendulum-v1@$Z/sb3pg_trpo.yml
+
+# Speed (one process; see docs/benchmarks.md for the machine's load when it was run)
+sb3-pg speed --envs CartPole-v1 HalfCheetah-v5 --iterations 10 --scaling --out $B/speed

@@ -1,0 +1,33 @@
+!!python/object/apply:collections.OrderedDict
+- - - batch_size
+    - 512
+  - - batched_rollout
+    - false
+  - - cg_damping
+    - 0.001
+  - - gae_lambda
+    - 0.98
+  - - gamma
+    - 0.99
+  - - learning_rate
+    - 0.001
+  - - line_search_max_iter
+    - 10
+  - - n_critic_updates
+    - 20
+  - - n_envs
+    - 2
+  - - n_steps
+    - 512
+  - - n_timesteps
+    - 100000.0
+  - - normalize_advantage
+    - true
+  - - policy
+    - MlpPolicy
+  - - target_kl
+    - 0.01
+  - - value_fitter
+    - adam
+  - - value_target
+    - lambda_return

@@ -1,0 +1,29 @@
+!!python/object/apply:collections.OrderedDict
+- - - gae_lambda
+    - 0.95
+  - - gamma
+    - 0.9
+  - - line_search_max_iter
+    - 10
+  - - n_critic_updates
+    - 15
+  - - n_envs
+    - 2
+  - - n_steps
+    - 1024
+  - - n_timesteps
+    - 100000.0
+  - - normalize_advantage
+    - true
+  - - policy
+    - MlpPolicy
+  - - sde_sample_freq
+    - 4
+  - - target_kl
+    - 0.01
+  - - use_sde
+    - true
+  - - value_fitter
+    - adam
+  - - value_target
+    - lambda_return
