@@ -30,6 +30,7 @@ from sb3_pg.common.policy_parts import actor_parameters, critic_parameters, dist
 from sb3_pg.common.rollout import (
     ActionSampler,
     add_transition,
+    cut_by_time_limit,
     env_actions,
     fill_values_and_log_probs,
     predict_values,
@@ -337,12 +338,7 @@ class PolicyGradientBase(OnPolicyAlgorithm):
             if isinstance(self.action_space, spaces.Discrete):
                 actions = actions.reshape(-1, 1)
             for idx, done in enumerate(dones):
-                if (
-                    self.bootstrap_time_limits
-                    and done
-                    and infos[idx].get("terminal_observation") is not None
-                    and infos[idx].get("TimeLimit.truncated", False)
-                ):
+                if self.bootstrap_time_limits and done and cut_by_time_limit(infos[idx]):
                     terminal_obs = infos[idx]["terminal_observation"]
                     terminal_value = None  # computed in batch with the others, after the last step
                     timeouts.append((rollout_buffer.pos, idx, terminal_obs))
@@ -411,8 +407,7 @@ class PolicyGradientBase(OnPolicyAlgorithm):
             self._update_info_buffer([infos[i] for i in stepped], dones[stepped])
             for idx in np.flatnonzero(dones & active):
                 info = infos[idx]
-                truncated = info.get("terminal_observation") is not None and info.get("TimeLimit.truncated", False)
-                if self.bootstrap_time_limits and truncated:
+                if self.bootstrap_time_limits and cut_by_time_limit(info):
                     terminal[(n_steps, int(idx))] = info["terminal_observation"]
             for key, value in zip(steps, (self._last_obs, actions, rewards, dones, active.copy()), strict=True):
                 steps[key].append(value)

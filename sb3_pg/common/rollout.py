@@ -106,6 +106,11 @@ def add_transition(buffer: RolloutBuffer, obs: Any, action: np.ndarray, reward: 
         buffer.full = True
 
 
+def cut_by_time_limit(info: dict[str, Any]) -> bool:
+    """:return: whether a done env's episode was ended by a time limit (SB3's test for its bootstrap)"""
+    return info.get("terminal_observation") is not None and bool(info.get("TimeLimit.truncated", False))
+
+
 def _flat(array: np.ndarray, n: int) -> np.ndarray:
     return array[:n].reshape(-1, *array.shape[2:])
 
