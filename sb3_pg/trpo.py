@@ -56,6 +56,7 @@ class TRPO(NPG):
     :param value_target: ``"discounted_return"`` (thesis ``R^gamma``) or ``"lambda_return"`` (SB3)
     :param value_fitter: ``"lbfgs"`` (full batch, thesis) or ``"adam"`` (minibatches, sb3-contrib)
     :param n_critic_updates: L-BFGS iterations, or Adam epochs, per iteration
+    :param value_target_mixing: Fit the critic to ``(1 - m) * target + m * V_old`` (the thesis's code: 0.1)
     :param batch_size: Minibatch size of the Adam value fit
     :param use_sde: Whether to use generalized State Dependent Exploration (gSDE)
     :param sde_sample_freq: Sample a new noise matrix every n steps when using gSDE
@@ -98,6 +99,7 @@ class TRPO(NPG):
         value_target: str = "discounted_return",
         value_fitter: str = "lbfgs",
         n_critic_updates: int = 10,
+        value_target_mixing: float = 0.0,
         batch_size: int = 128,
         use_sde: bool = False,
         sde_sample_freq: int = -1,
@@ -141,6 +143,7 @@ class TRPO(NPG):
             value_target=value_target,
             value_fitter=value_fitter,
             n_critic_updates=n_critic_updates,
+            value_target_mixing=value_target_mixing,
             batch_size=batch_size,
             step_schedule="constant",
             use_sde=use_sde,

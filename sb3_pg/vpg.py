@@ -40,6 +40,7 @@ class VanillaPG(PolicyGradientBase):
     :param critic_learning_rate: Learning rate of the Adam critic fit (``value_fitter="adam"``); ``None``:
         1e-3. The L-BFGS fit takes none: giving one with ``value_fitter="lbfgs"`` is a ``ValueError``
     :param n_critic_updates: L-BFGS iterations, or Adam epochs, per iteration
+    :param value_target_mixing: Fit the critic to ``(1 - m) * target + m * V_old`` (the thesis's code: 0.1)
     :param batch_size: Minibatch size of the Adam value fit
     :param step_schedule: ``"constant"`` or ``"harmonic"`` (``alpha_k = alpha_0 / (floor(k / delta) + 1)``)
     :param schedule_delta: ``delta`` of the harmonic schedule
@@ -77,6 +78,7 @@ class VanillaPG(PolicyGradientBase):
         value_fitter: str = "lbfgs",
         critic_learning_rate: float | Schedule | None = None,
         n_critic_updates: int = 10,
+        value_target_mixing: float = 0.0,
         batch_size: int = 128,
         step_schedule: str = "constant",
         schedule_delta: int = 1,
@@ -110,6 +112,7 @@ class VanillaPG(PolicyGradientBase):
             value_fitter=value_fitter,
             critic_learning_rate=critic_learning_rate,
             n_critic_updates=n_critic_updates,
+            value_target_mixing=value_target_mixing,
             batch_size=batch_size,
             step_schedule=step_schedule,
             schedule_delta=schedule_delta,

@@ -105,3 +105,33 @@ def test_fisher_products_on_a_random_fraction_of_the_batch(algo):
 def test_bad_fisher_sample_fraction(kwargs):
     with pytest.raises(ValueError, match="fisher_sample_fraction"):
         NPG("MlpPolicy", "CartPole-v1", **kwargs)
+
+
+@pytest.mark.parametrize("value_fitter", ["lbfgs", "adam"])
+@pytest.mark.parametrize("mixing", [0.0, 0.1])
+def test_value_target_mixing_fits_the_critic_to_the_mixed_target(monkeypatch, value_fitter, mixing):
+    import sb3_pg.common.policy_gradient as module
+
+    captured = {}
+    name = "fit_full_batch_lbfgs" if value_fitter == "lbfgs" else "fit_minibatch_adam"
+    original = getattr(module, name)
+
+    def spy(policy, optimizer, obs, targets, *args):
+        captured["targets"] = targets.clone()
+        return original(policy, optimizer, obs, targets, *args)
+
+    monkeypatch.setattr(module, name, spy)
+    model = collect_one_rollout(VanillaPG("MlpPolicy", "Pendulum-v1", n_steps=64, seed=0, value_target_mixing=mixing,
+                                          value_fitter=value_fitter, policy_kwargs=dict(net_arch=[8])))
+    buffer = model.rollout_buffer
+    returns, old_values = buffer.returns.flatten().copy(), buffer.values.flatten().copy()
+    model._fit_value_function()
+    # get() shuffles the batch: compare as multisets of (target) with the hand-mixed values
+    expected = np.sort((1 - mixing) * returns + mixing * old_values)
+    np.testing.assert_allclose(np.sort(captured["targets"].numpy()), expected, rtol=1e-5, atol=1e-5)
+    assert (mixing == 0.0) == np.allclose(np.sort(captured["targets"].numpy()), np.sort(returns))
+
+
+def test_bad_value_target_mixing():
+    with pytest.raises(ValueError, match="value_target_mixing"):
+        VanillaPG("MlpPolicy", "CartPole-v1", value_target_mixing=1.0)

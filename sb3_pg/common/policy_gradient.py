@@ -89,6 +89,8 @@ class PolicyGradientBase(OnPolicyAlgorithm):
         float or schedule; ``None``: 1e-3. The L-BFGS fit takes none (its strong-Wolfe line
         search chooses each step): giving one with ``value_fitter="lbfgs"`` is a ``ValueError``
     :param n_critic_updates: L-BFGS iterations (thesis: at most 10), or Adam epochs
+    :param value_target_mixing: Fit the critic to ``(1 - m) * target + m * V_old`` (the predictions
+        the advantages used) instead of the target: a damped fit; the thesis's code used 0.1
     :param batch_size: Minibatch size of the Adam value fit
     :param step_schedule: ``"constant"`` or ``"harmonic"``: ``alpha_k = alpha_0 / (floor(k / delta) + 1)``
     :param schedule_delta: ``delta`` of the harmonic schedule
@@ -136,6 +138,7 @@ class PolicyGradientBase(OnPolicyAlgorithm):
         value_fitter: str = "lbfgs",
         critic_learning_rate: float | Schedule | None = None,
         n_critic_updates: int = 10,
+        value_target_mixing: float = 0.0,
         batch_size: int = 128,
         step_schedule: str = "constant",
         schedule_delta: int = 1,
@@ -174,6 +177,7 @@ class PolicyGradientBase(OnPolicyAlgorithm):
         self.critic_learning_rate = critic_learning_rate
         self._check_critic_learning_rate(learning_rate)
         check_positive_int("n_critic_updates", n_critic_updates)
+        check_unit_interval("value_target_mixing", value_target_mixing, open_right=True)
         if not batched_rollout and (not clip_actions or not bootstrap_time_limits):
             raise ValueError(
                 "clip_actions=False and bootstrap_time_limits=False need the batched rollout: SB3's collect_rollouts "
@@ -227,6 +231,7 @@ class PolicyGradientBase(OnPolicyAlgorithm):
         self.step_schedule = step_schedule
         self.schedule_delta = schedule_delta
         self.n_critic_updates = n_critic_updates
+        self.value_target_mixing = value_target_mixing
         self.batch_size = batch_size
         self.n_skipped_policy_steps = 0
         self.n_skipped_value_fits = 0
@@ -599,16 +604,20 @@ class PolicyGradientBase(OnPolicyAlgorithm):
             # Read at every step, so a changed n_critic_updates applies (max_eval as L-BFGS's default)
             group = self.critic_optimizer.param_groups[0]
             group["max_iter"], group["max_eval"] = self.n_critic_updates, self.n_critic_updates * 5 // 4
+        # The thesis's code mixes the old predictions into the targets (a damped fit)
+        targets = data.returns
+        if self.value_target_mixing > 0:
+            targets = (1.0 - self.value_target_mixing) * data.returns + self.value_target_mixing * data.old_values
         phi_k = flat_parameters(params)
         with th.no_grad():
-            loss_before = value_loss(self.policy, data.observations, data.returns).item()
+            loss_before = value_loss(self.policy, data.observations, targets).item()
         if self.value_fitter == "lbfgs":
-            fit_full_batch_lbfgs(self.policy, self.critic_optimizer, data.observations, data.returns)  # type: ignore[arg-type]
+            fit_full_batch_lbfgs(self.policy, self.critic_optimizer, data.observations, targets)  # type: ignore[arg-type]
         else:
-            fit_minibatch_adam(self.policy, self.critic_optimizer, data.observations, data.returns, self.n_critic_updates,
+            fit_minibatch_adam(self.policy, self.critic_optimizer, data.observations, targets, self.n_critic_updates,
                                self.batch_size)
         with th.no_grad():
-            loss_after = value_loss(self.policy, data.observations, data.returns).item()
+            loss_after = value_loss(self.policy, data.observations, targets).item()
         if not math.isfinite(loss_after) or not bool(th.isfinite(flat_parameters(params)).all()):
             assign_flat_parameters(params, phi_k)
             self.critic_optimizer.state.clear()

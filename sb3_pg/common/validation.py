@@ -12,12 +12,20 @@ def check_positive_int(name: str, value: Any) -> None:
         raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
 
 
-def check_unit_interval(name: str, value: Any, open_interval: bool = False) -> None:
-    """:raises ValueError: unless ``value`` is a number in [0, 1] (in (0, 1) with ``open_interval``)"""
+def check_unit_interval(name: str, value: Any, open_interval: bool = False, open_right: bool = False) -> None:
+    """
+    :raises ValueError: unless ``value`` is a number in [0, 1]: in (0, 1) with ``open_interval``,
+        in [0, 1) with ``open_right``
+    """
     ok = isinstance(value, (int, float)) and not isinstance(value, bool)
-    ok = ok and (0.0 < value < 1.0 if open_interval else 0.0 <= value <= 1.0)
+    if open_interval:
+        ok = ok and 0.0 < value < 1.0
+    elif open_right:
+        ok = ok and 0.0 <= value < 1.0
+    else:
+        ok = ok and 0.0 <= value <= 1.0
     if not ok:
-        interval = "(0, 1)" if open_interval else "[0, 1]"
+        interval = "(0, 1)" if open_interval else "[0, 1)" if open_right else "[0, 1]"
         raise ValueError(f"{name} must be a number in {interval}, got {value!r}")
 
 
