@@ -55,3 +55,4 @@ sb3-pg benchmark --out $B/batched_rollout --n-jobs $JOBS --seeds 0 1 2 3 4 5 6 7
 
 # Speed (one process; see docs/benchmarks.md for the machine's load when it was run)
 sb3-pg speed --envs CartPole-v1 HalfCheetah-v5 --iterations 10 --scaling --out $B/speed
+sb3-pg speed --envs CartPole-v1 --iterations 10 --episodes --out $B/speed_episodes

@@ -101,6 +101,16 @@ def test_speed_pair_starts_from_the_same_weights_and_times_every_phase():
     assert all(times[key] > 0 for key in ("ceiling_rollout", "ours_policy_step", "ours_value_fit", "contrib_policy_step"))
     assert times["ours_train"] >= times["ours_policy_step"] + times["ours_value_fit"]
     assert times["ours_fps"] == 64 / (times["ours_rollout"] + times["ours_train"])
+    assert 0 < times["env_step"] < times["floor"] and 0 < times["actor"] < times["floor"]
+
+
+def test_speed_times_episode_batches_per_env_step():
+    from sb3_pg.zoo.speed import episode_times
+
+    times = episode_times("CartPole-v1", 4, 5, 1)
+    assert times["ours"] > 0 and times["sb3"] > 0
+    # 4 envs, 5 episodes: the envs whose second episode was not counted step on, discarded
+    assert 0 < times["discarded"] < 1
 
 
 def test_series_aligns_train_values_with_their_iteration():

@@ -165,6 +165,29 @@ def iteration_times(env_id: str, n_steps: int, iterations: int, net: list[int]) 
     return result
 
 
+def episode_times(env_id: str, n_envs: int, batch_episodes: int, iterations: int) -> dict[str, float]:
+    """
+    Seconds per env step of our whole-episode batches (``batch_episodes``, all env steps counted,
+    the discarded ones included) against SB3's rollout on the same ``n_envs`` envs, interleaved;
+    medians over ``iterations`` (after one warm-up each).
+    """
+    kwargs: dict[str, Any] = dict(policy_kwargs=dict(net_arch=dict(pi=[64, 64], vf=[64, 64])), seed=0)
+    ours = TRPO("MlpPolicy", make_vec_env(env_id, n_envs=n_envs, seed=0), batch_episodes=batch_episodes, **kwargs)
+    sb3 = TRPO("MlpPolicy", make_vec_env(env_id, n_envs=n_envs, seed=0), n_steps=256, batched_rollout=False, **kwargs)
+    callbacks = {id(model): _start(model) for model in (ours, sb3)}
+    samples: dict[str, list[float]] = {"ours": [], "sb3": [], "discarded": []}
+    for i in range(iterations + 1):
+        before = ours.num_timesteps
+        seconds = _timed(lambda: ours.collect_rollouts(_vec_env(ours), callbacks[id(ours)], ours.rollout_buffer, 0))
+        stepped = ours.num_timesteps - before
+        sb3_seconds = _timed(lambda: sb3.collect_rollouts(_vec_env(sb3), callbacks[id(sb3)], sb3.rollout_buffer, sb3.n_steps))
+        if i > 0:
+            samples["ours"].append(seconds / stepped)
+            samples["sb3"].append(sb3_seconds / (sb3.n_steps * n_envs))
+            samples["discarded"].append(1 - ours.rollout_buffer.buffer_size / stepped)
+    return {key: statistics.median(values) for key, values in samples.items()}
+
+
 def update_times(env_id: str, n_steps: int, net: list[int], repeats: int) -> dict[str, float]:
     """Our update and sb3-contrib's on the same rollout and weights (median of ``repeats``)."""
     ours, theirs = build_pair(env_id, n_steps, net)
@@ -197,6 +220,8 @@ def main(argv: list[str]) -> None:
     parser.add_argument("--scaling", action="store_true", help="also time the update at 2k/8k/32k samples and 256-256")
     parser.add_argument("--scaling-env", default="HalfCheetah-v5")
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--episodes", action="store_true",
+                        help="also time whole-episode batches (CartPole-v1, 8 envs, 10 episodes) against SB3's rollout")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--out", type=Path, default=None, help="folder for speed.md and speed.json")
     args = parser.parse_args(argv)
@@ -231,6 +256,15 @@ def main(argv: list[str]) -> None:
         lines.append(f"| {env_id} | {per_step['env_step']:.0f} | {per_step['actor']:.0f} | {per_step['floor']:.0f} "
                      f"| {per_step['ours_rollout']:.0f} | {per_step['ceiling_rollout']:.0f} "
                      f"| {r['ours_rollout'] / r['floor']:.2f} | {r['ceiling_rollout'] / r['floor']:.2f} |")
+        print(lines[-1], flush=True)
+    if args.episodes:
+        r = episode_times("CartPole-v1", 8, 10, args.iterations)
+        report["episodes"] = r
+        lines += ["", f"Whole-episode batches (CartPole-v1, 8 envs, 10 episodes a batch), per env step, median of "
+                  f"{args.iterations}:", "",
+                  "| ours (batch_episodes) us | SB3's rollout us | ours / SB3 | env steps discarded |",
+                  "|---|---|---|---|",
+                  f"| {1e6 * r['ours']:.0f} | {1e6 * r['sb3']:.0f} | {r['ours'] / r['sb3']:.2f} | {100 * r['discarded']:.0f}% |"]
         print(lines[-1], flush=True)
     if args.scaling:
         lines += ["", f"Update cost (train(), median of {args.repeats}, same data and weights) on {args.scaling_env}:", "",
