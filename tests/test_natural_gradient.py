@@ -258,3 +258,26 @@ def test_kl_per_state_equals_the_closed_form(name):
     expected = closed_form_kl(old, new)
     assert expected.shape == (6,) and expected.min() > 0
     th.testing.assert_close(kl_per_state(old, new), expected, rtol=1e-4, atol=1e-7)
+
+
+class ScaledTrunk(MlpTrunk):
+    """A features extractor with a buffer beside its weights (as normalisation layers have)."""
+
+    def __init__(self, observation_space, features_dim=5):
+        super().__init__(observation_space, features_dim)
+        self.register_buffer("scale", th.tensor(2.0))
+
+    def forward(self, obs):
+        return self.net(obs * self.scale)
+
+
+def test_fisher_vector_product_with_an_extractor_that_has_buffers():
+    th.manual_seed(0)
+    policy = ActorCriticPolicy(gym.spaces.Box(-1, 1, (3,)), gym.spaces.Discrete(3), FloatSchedule(1e-3), net_arch=[4],
+                               features_extractor_class=ScaledTrunk)
+    obs = th.randn(6, 3)
+    params = actor_parameters(policy)
+    fvp = FisherVectorProduct(policy, params, obs, damping=0.0)
+    n = sum(p.numel() for p in params)
+    th.testing.assert_close(th.stack([fvp(e) for e in th.eye(n)], dim=1), explicit_fisher(policy, params, obs),
+                            atol=1e-5, rtol=1e-4)

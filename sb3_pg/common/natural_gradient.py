@@ -138,7 +138,8 @@ class FisherVectorProduct:
         primals = {name: p.detach().clone() for name, p in zip(self._names, params, strict=True)}
 
         def inputs_of(theta: dict[str, th.Tensor]) -> tuple[th.Tensor, ...]:
-            return functional_call(module, theta, (obs,), strict=True)
+            # strict=False: only the actor's parameters are substituted, its buffers stay the module's
+            return functional_call(module, theta, (obs,), strict=False)
 
         self._inputs_of = inputs_of
         self._primals = primals
