@@ -16,15 +16,10 @@ from sb3_pg.common.natural_gradient import (
     flat_parameters,
 )
 from sb3_pg.common.policy_gradient import PolicyBatch, PolicyGradientBase
+from sb3_pg.common.policy_parts import observation_rows
 from sb3_pg.common.validation import check_positive, check_positive_int, check_unit_interval
 
 SelfNPG = TypeVar("SelfNPG", bound="NPG")
-
-
-def _rows(obs: PyTorchObs, index: slice | th.Tensor) -> PyTorchObs:
-    if isinstance(obs, dict):
-        return {key: value[index] for key, value in obs.items()}
-    return obs[index]
 
 
 class NPG(PolicyGradientBase):
@@ -184,8 +179,8 @@ class NPG(PolicyGradientBase):
         if self.fisher_sample_fraction is not None:
             n = len(obs[next(iter(obs))]) if isinstance(obs, dict) else len(obs)
             # torch's generator: seeded with the model, so reproducible
-            return _rows(obs, th.randperm(n, device=self.device)[: max(1, int(self.fisher_sample_fraction * n))])
-        return _rows(obs, slice(None, None, self.sub_sampling_factor))
+            return observation_rows(obs, th.randperm(n, device=self.device)[: max(1, int(self.fisher_sample_fraction * n))])
+        return observation_rows(obs, slice(None, None, self.sub_sampling_factor))
 
     def _natural_direction(self, batch: PolicyBatch) -> tuple[FisherVectorProduct, ConjugateGradientResult]:
         """Solve ``(F + cg_damping I) x = g`` by conjugate gradient (Algorithm 3 line 6)."""

@@ -52,6 +52,11 @@ def critic_parameters(policy: ActorCriticPolicy) -> list[nn.Parameter]:
     return _unique_parameters(modules, exclude={id(p) for p in actor_parameters(policy)})
 
 
+def observation_rows(obs: PyTorchObs, index: th.Tensor | slice) -> PyTorchObs:
+    """:return: the rows ``index`` of a batch of observations (a tensor, or a dict of tensors)"""
+    return {key: value[index] for key, value in obs.items()} if isinstance(obs, dict) else obs[index]
+
+
 def _features(policy: ActorCriticPolicy, obs: PyTorchObs, extractor: nn.Module) -> th.Tensor:
     # ActorCriticPolicy.extract_features ignores the extractor it is given when not shared
     return extractor(preprocess_obs(obs, policy.observation_space, normalize_images=policy.normalize_images))

@@ -5,7 +5,7 @@ import torch.nn.functional as F
 from stable_baselines3.common.policies import ActorCriticPolicy
 from stable_baselines3.common.type_aliases import PyTorchObs
 
-from sb3_pg.common.policy_parts import predict_values_for_fit
+from sb3_pg.common.policy_parts import observation_rows, predict_values_for_fit
 
 VALUE_FITTERS = ("lbfgs", "adam")
 
@@ -53,10 +53,6 @@ def make_adam(params: list[th.nn.Parameter], lr: float) -> th.optim.Adam:
         return th.optim.Adam(params, lr=lr)
 
 
-def _rows(obs: PyTorchObs, indices: th.Tensor | slice) -> PyTorchObs:
-    return {key: value[indices] for key, value in obs.items()} if isinstance(obs, dict) else obs[indices]
-
-
 def fit_minibatch_adam(
     policy: ActorCriticPolicy, optimizer: th.optim.Optimizer, obs: PyTorchObs, targets: th.Tensor, n_epochs: int,
     batch_size: int
@@ -77,9 +73,9 @@ def fit_minibatch_adam(
     for _ in range(n_epochs):
         # Shuffled once per epoch, so that each minibatch is a slice (a view, no gather)
         order = th.randperm(n, device=targets.device)
-        shuffled_obs, shuffled_targets = _rows(obs, order), targets[order]
+        shuffled_obs, shuffled_targets = observation_rows(obs, order), targets[order]
         for start in range(0, n, batch_size):
             end = start + batch_size
             optimizer.zero_grad()
-            value_loss(policy, _rows(shuffled_obs, slice(start, end)), shuffled_targets[start:end]).backward()
+            value_loss(policy, observation_rows(shuffled_obs, slice(start, end)), shuffled_targets[start:end]).backward()
             optimizer.step()
