@@ -1,6 +1,7 @@
 # sb3-contrib's TRPO with rl-baselines3-zoo's tuned settings (rl_zoo3 2.9.2, hyperparams/trpo.yml),
-# for the side-by-side in docs/benchmarks.md. rl-zoo has no HalfCheetah-v5 entry: its
-# HalfCheetah-v4 settings are used. Everything not listed is sb3-contrib's default.
+# for the side-by-side in docs/benchmarks.md. rl-zoo has no MuJoCo -v5 entries: its -v4 settings
+# (all "Tuned") are used for HalfCheetah-v5, Hopper-v5, Walker2d-v5 and Ant-v5. Everything not
+# listed is sb3-contrib's default.
 CartPole-v1:
   n_envs: 2
   n_timesteps: !!float 1e5
@@ -31,7 +32,7 @@ LunarLanderContinuous-v3:
   n_steps: 1024
   n_critic_updates: 20
 
-HalfCheetah-v5:
+HalfCheetah-v5: &mujoco
   normalize: true
   n_envs: 2
   n_timesteps: !!float 1e6
@@ -46,3 +47,14 @@ HalfCheetah-v5:
   n_critic_updates: 20
   learning_rate: !!float 1e-3
   target_kl: 0.04
+
+# rl-zoo's Hopper-v4, Walker2d-v4 and Ant-v4: HalfCheetah's without target_kl (default 0.01)
+Hopper-v5: &mujoco-default-kl
+  <<: *mujoco
+  target_kl: 0.01
+
+Walker2d-v5:
+  <<: *mujoco-default-kl
+
+Ant-v5:
+  <<: *mujoco-default-kl
