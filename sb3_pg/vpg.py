@@ -52,6 +52,8 @@ class VanillaPG(PolicyGradientBase):
         sample (the thesis's code). ``predict`` always clips
     :param bootstrap_time_limits: Bootstrap ``gamma * V(s_T)`` where a time limit ends an episode
         (SB3); ``False``: a time limit is terminal (the thesis's code)
+    :param critic_time_feature: The critic also reads ``t / T``, the step within the episode over
+        the env's step limit; the policy does not (the thesis's code). Needs the batched rollout
     :param rollout_buffer_class: Rollout buffer class to use. If ``None``, it will be automatically selected.
     :param rollout_buffer_kwargs: Keyword arguments to pass to the rollout buffer on creation.
     :param stats_window_size: Window size for the rollout logging (the thesis's AverageReturn uses 100)
@@ -87,6 +89,7 @@ class VanillaPG(PolicyGradientBase):
         batched_rollout: bool = True,
         clip_actions: bool = True,
         bootstrap_time_limits: bool = True,
+        critic_time_feature: bool = False,
         rollout_buffer_class: type[RolloutBuffer] | None = None,
         rollout_buffer_kwargs: dict[str, Any] | None = None,
         stats_window_size: int = 100,
@@ -121,6 +124,7 @@ class VanillaPG(PolicyGradientBase):
             batched_rollout=batched_rollout,
             clip_actions=clip_actions,
             bootstrap_time_limits=bootstrap_time_limits,
+            critic_time_feature=critic_time_feature,
             rollout_buffer_class=rollout_buffer_class,
             rollout_buffer_kwargs=rollout_buffer_kwargs,
             stats_window_size=stats_window_size,

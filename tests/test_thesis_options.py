@@ -135,3 +135,140 @@ def test_value_target_mixing_fits_the_critic_to_the_mixed_target(monkeypatch, va
 def test_bad_value_target_mixing():
     with pytest.raises(ValueError, match="value_target_mixing"):
         VanillaPG("MlpPolicy", "CartPole-v1", value_target_mixing=1.0)
+
+
+# ---------------------------------------------------------------- critic_time_feature
+
+
+class StepCountingEnv(gym.Env):
+    """Observation ``(t, noise)``: ``t`` the step within the episode; episodes end at random
+    (terminated) or at the time limit the wrapper sets."""
+
+    observation_space = gym.spaces.Box(-np.inf, np.inf, (2,), dtype=np.float32)
+    action_space = gym.spaces.Discrete(2)
+
+    def reset(self, seed=None, options=None):
+        super().reset(seed=seed)
+        self.t = 0
+        return self._obs(), {}
+
+    def _obs(self):
+        return np.array([self.t, self.np_random.uniform()], dtype=np.float32)
+
+    def step(self, action):
+        self.t += 1
+        return self._obs(), 1.0, bool(self.np_random.uniform() < 0.1), False, {}
+
+
+class ConstantEnv(gym.Env):
+    """The same observation at every step, reward 1: only the time tells the return apart."""
+
+    observation_space = gym.spaces.Box(-1, 1, (1,), dtype=np.float32)
+    action_space = gym.spaces.Discrete(2)
+
+    def reset(self, seed=None, options=None):
+        super().reset(seed=seed)
+        return np.zeros(1, dtype=np.float32), {}
+
+    def step(self, action):
+        return np.zeros(1, dtype=np.float32), 1.0, False, False, {}
+
+
+def _timed_env(env_class, limit, n_envs=1):
+    return make_vec_env(lambda: gym.wrappers.TimeLimit(env_class(), max_episode_steps=limit), n_envs=n_envs, seed=0)
+
+
+@pytest.mark.parametrize("episodes", [False, True], ids=["step_batches", "episode_batches"])
+def test_critic_time_feature_is_the_step_within_the_episode_over_the_limit(episodes):
+    limit = 12
+    kwargs = dict(batch_episodes=7) if episodes else dict(n_steps=40)
+    model = collect_one_rollout(VanillaPG("MlpPolicy", _timed_env(StepCountingEnv, limit, n_envs=3), seed=0,
+                                          critic_time_feature=True, policy_kwargs=dict(net_arch=[8]), **kwargs))
+    buffer = model.rollout_buffer
+    steps = buffer.observations[..., 0]  # what the env says t is
+    assert steps.max() == limit - 1 and (steps == 0).sum() >= 3  # time limits and starts are in the batch
+    np.testing.assert_allclose(buffer.time_features, steps / limit, rtol=1e-6)
+    # The values in the buffer are the critic's at (obs, t / T), computed here layer by layer
+    obs = th.as_tensor(buffer.observations.reshape(-1, 2))
+    time = th.as_tensor(steps.reshape(-1, 1) / limit, dtype=th.float32)
+    with th.no_grad():
+        expected = model.policy.value_net(model.policy.mlp_extractor.value_net(th.cat([obs, time], dim=1))).flatten()
+    np.testing.assert_allclose(buffer.values.reshape(-1), expected.numpy(), rtol=1e-5, atol=1e-6)
+
+
+@pytest.mark.parametrize("episodes", [False, True], ids=["step_batches", "episode_batches"])
+def test_critic_time_feature_bootstraps_a_time_limit_with_the_value_at_t_equal_T(episodes):
+    gamma, limit = 0.9, 5
+    kwargs = dict(batch_episodes=3) if episodes else dict(n_steps=3 * limit)
+    model = collect_one_rollout(VanillaPG("MlpPolicy", _timed_env(ConstantEnv, limit), seed=0, gamma=gamma,
+                                          critic_time_feature=True, policy_kwargs=dict(net_arch=[8]), **kwargs))
+    with th.no_grad():
+        v_end = model.policy.value_net(model.policy.mlp_extractor.value_net(th.tensor([[0.0, 1.0]]))).item()
+    rewards = model.rollout_buffer.rewards.reshape(-1)
+    expected = np.ones(3 * limit, dtype=np.float32)
+    expected[limit - 1 :: limit] += gamma * v_end
+    np.testing.assert_allclose(rewards, expected, rtol=1e-5)
+
+
+@pytest.mark.parametrize("value_fitter", ["lbfgs", "adam"])
+@pytest.mark.parametrize("time_feature", [True, False])
+def test_a_critic_with_the_time_feature_fits_a_return_that_only_time_explains(time_feature, value_fitter):
+    limit = 10
+    fitter = dict(value_fitter="lbfgs", n_critic_updates=50) if value_fitter == "lbfgs" else \
+        dict(value_fitter="adam", n_critic_updates=100, batch_size=50, critic_learning_rate=1e-2)
+    model = VanillaPG("MlpPolicy", _timed_env(ConstantEnv, limit), n_steps=100, gamma=1.0, gae_lambda=1.0, seed=0,
+                      bootstrap_time_limits=False, critic_time_feature=time_feature,
+                      policy_kwargs=dict(net_arch=dict(pi=[4], vf=[32])), **fitter)
+    model.learn(600)
+    # The return from step t of a 10-step episode with reward 1 is 10 - t
+    returns = limit - np.arange(limit, dtype=np.float32)
+    time = np.arange(limit) / limit if time_feature else None
+    from sb3_pg.common.rollout import predict_values
+
+    values = predict_values(model.policy, np.zeros((limit, 1), dtype=np.float32), model.device, time).numpy()
+    if time_feature:
+        np.testing.assert_allclose(values, returns, atol=0.5)
+    else:
+        # One observation, one value: the best constant is the mean return
+        np.testing.assert_allclose(values, np.full(limit, returns.mean()), atol=0.5)
+
+
+def test_critic_time_feature_leaves_the_actor_as_it_is():
+    env = _timed_env(StepCountingEnv, 12)
+    kwargs = dict(seed=0, policy_kwargs=dict(net_arch=dict(pi=[8], vf=[16])))
+    plain, timed = TRPO("MlpPolicy", env, **kwargs), TRPO("MlpPolicy", env, critic_time_feature=True, **kwargs)
+    from sb3_pg.common.policy_parts import actor_parameters, critic_parameters
+
+    for a, b in zip(actor_parameters(plain.policy), actor_parameters(timed.policy), strict=True):
+        assert th.equal(a, b)
+    assert timed.policy.mlp_extractor.value_net[0].in_features == plain.policy.mlp_extractor.value_net[0].in_features + 1
+    # The critic the optimizer fits is the widened one
+    fitted = {id(p) for group in timed.critic_optimizer.param_groups for p in group["params"]}
+    assert fitted == {id(p) for p in critic_parameters(timed.policy)}
+    assert id(timed.policy.value_net.weight) in fitted
+
+
+def test_critic_time_feature_survives_save_and_load(tmp_path):
+    env = _timed_env(StepCountingEnv, 12)
+    model = NPG("MlpPolicy", env, n_steps=32, seed=0, critic_time_feature=True, policy_kwargs=dict(net_arch=[8]))
+    model.learn(64)
+    model.save(tmp_path / "model")
+    loaded = NPG.load(tmp_path / "model", env=env)
+    assert loaded.critic_time_feature
+    for (name, a), b in zip(model.policy.state_dict().items(), loaded.policy.state_dict().values(), strict=True):
+        assert th.equal(a, b), name
+    obs = np.stack([env.observation_space.sample() for _ in range(5)])
+    np.testing.assert_array_equal(model.predict(obs, deterministic=True)[0], loaded.predict(obs, deterministic=True)[0])
+    loaded.learn(64)
+
+
+def test_bad_critic_time_feature_settings():
+    from stable_baselines3.common.buffers import RolloutBuffer
+
+    with pytest.raises(ValueError, match="batched rollout"):
+        VanillaPG("MlpPolicy", "CartPole-v1", critic_time_feature=True, batched_rollout=False)
+    with pytest.raises(ValueError, match="step limit"):
+        VanillaPG("MlpPolicy", make_vec_env(ConstantEnv, n_envs=1), critic_time_feature=True)
+    with pytest.raises(ValueError, match="PGRolloutBuffer"):
+        VanillaPG("MlpPolicy", "CartPole-v1", critic_time_feature=True, value_target="lambda_return",
+                  rollout_buffer_class=RolloutBuffer)

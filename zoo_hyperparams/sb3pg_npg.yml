@@ -9,7 +9,7 @@ default:
 
 # Fig. 3.1 (experiment fig3.1-npg-mountaincar): the Fig. 2.3 settings with the natural gradient:
 # Linear policy, 20 whole episodes per batch, gamma 1, alpha_k = 1/k (beta = 1), 200 iterations.
-# CG iterations and damping are not given (ours: 15 and 0.1). n_envs 10 is ours.
+# CG iterations and damping are not given: the thesis's code's 10 and 1e-3. n_envs 10 is ours.
 MountainCarContinuous-v0:
   n_envs: 10
   n_timesteps: !!float 6e6
@@ -20,13 +20,21 @@ MountainCarContinuous-v0:
   learning_rate: 1.0
   step_schedule: harmonic
   policy_kwargs: "dict(net_arch=dict(pi=[], vf=[20]), activation_fn=nn.Tanh)"
+  # the thesis's code, where the text is silent (docs/hyperparameters.md)
+  clip_actions: false
+  bootstrap_time_limits: false
+  critic_time_feature: true
+  value_target_mixing: 0.1
+  cg_damping: !!float 1e-3
+  cg_max_steps: 10
+  fisher_sample_fraction: 0.4
   callback:
     - sb3_pg.common.callbacks.StopTrainingOnIterations:
         max_iterations: 200
 
 # Fig. 3.2 (experiment fig3.2-npg-cartpole): Fig. 2.4's settings (Mlp:32:elu, 8 envs x 250,
-# 100 iterations, gamma 0.99) with the natural gradient; the thesis varies gae_lambda in
-# 0.96..1.0. beta is not given: ours 0.1 (Table 3.1: mean KL 0.006 after one step), alpha_k = beta/k.
+# 100 iterations, gamma 0.99) with the natural gradient "in the same fashion of the
+# MountainCarContinuous-v0 experiments": alpha_k = 1/k (beta 1); the thesis varies gae_lambda in 0.96..1.0.
 CartPole-v0:
   n_envs: 8
   n_timesteps: 200000
@@ -34,9 +42,16 @@ CartPole-v0:
   n_steps: 250
   gamma: 0.99
   gae_lambda: 0.97
-  learning_rate: 0.1
+  learning_rate: 1.0
   step_schedule: harmonic
   policy_kwargs: "dict(net_arch=dict(pi=[32], vf=[32]), activation_fn=nn.ELU)"
+  # the thesis's code, where the text is silent (docs/hyperparameters.md)
+  bootstrap_time_limits: false
+  critic_time_feature: true
+  value_target_mixing: 0.1
+  cg_damping: !!float 1e-3
+  cg_max_steps: 10
+  fisher_sample_fraction: 0.4
 
 # ours: KL-normalised natural steps
 CartPole-v1:

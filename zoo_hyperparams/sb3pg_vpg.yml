@@ -19,6 +19,10 @@ CartPole-v0:
   gae_lambda: 0.97
   learning_rate: 0.01
   policy_kwargs: "dict(net_arch=dict(pi=[64, 64], vf=[64, 64]), activation_fn=nn.ELU)"
+  # the thesis's code, where the text is silent (docs/hyperparameters.md)
+  bootstrap_time_limits: false
+  critic_time_feature: true
+  value_target_mixing: 0.1
 
 # Algorithm 1, Fig. 2.3 (experiment alg1-mountaincar): Linear policy (baseline 20 tanh units),
 # 20 whole episodes per batch, gamma 1 (A_t = R_t - b(s_t)), plain SGD with alpha_k = 1/k,
@@ -34,6 +38,11 @@ MountainCarContinuous-v0:
   step_schedule: harmonic
   schedule_delta: 1
   policy_kwargs: "dict(net_arch=dict(pi=[], vf=[20]), activation_fn=nn.Tanh, optimizer_class=th.optim.SGD)"
+  # the thesis's code, where the text is silent (docs/hyperparameters.md)
+  clip_actions: false
+  bootstrap_time_limits: false
+  critic_time_feature: true
+  value_target_mixing: 0.1
   callback:
     - sb3_pg.common.callbacks.StopTrainingOnIterations:
         max_iterations: 200

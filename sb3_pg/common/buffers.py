@@ -1,10 +1,42 @@
-"""Rollout buffers that can fit the value function to the thesis's discounted return."""
+"""
+Rollout buffers that can fit the value function to the thesis's discounted return, and carry
+each observation's time within its episode for a critic that reads it.
+"""
+
+from collections.abc import Generator
+from typing import Any, NamedTuple
 
 import numpy as np
 import torch as th
 from stable_baselines3.common.buffers import DictRolloutBuffer, RolloutBuffer
+from stable_baselines3.common.type_aliases import TensorDict
+from stable_baselines3.common.vec_env import VecNormalize
 
 VALUE_TARGETS = ("discounted_return", "lambda_return")
+
+
+class TimedRolloutBufferSamples(NamedTuple):
+    """SB3's ``RolloutBufferSamples`` and each observation's ``t / T``."""
+
+    observations: th.Tensor
+    actions: th.Tensor
+    old_values: th.Tensor
+    old_log_prob: th.Tensor
+    advantages: th.Tensor
+    returns: th.Tensor
+    time_features: th.Tensor
+
+
+class TimedDictRolloutBufferSamples(NamedTuple):
+    """SB3's ``DictRolloutBufferSamples`` and each observation's ``t / T``."""
+
+    observations: TensorDict
+    actions: th.Tensor
+    old_values: th.Tensor
+    old_log_prob: th.Tensor
+    advantages: th.Tensor
+    returns: th.Tensor
+    time_features: th.Tensor
 
 
 class _ValueTargetMixin:
@@ -20,13 +52,37 @@ class _ValueTargetMixin:
     """
 
     value_target: str
+    time_feature: bool
     gae_lambda: float
     returns: np.ndarray
+    #: With ``time_feature``: ``t / T`` of each stored observation (written by the rollout)
+    time_features: np.ndarray
 
-    def _init_value_target(self, value_target: str) -> None:
+    def _init_value_target(self, value_target: str, time_feature: bool) -> None:
         if value_target not in VALUE_TARGETS:
             raise ValueError(f"value_target must be one of {VALUE_TARGETS}, got {value_target!r}")
         self.value_target = value_target
+        self.time_feature = time_feature
+
+    def reset(self) -> None:
+        super().reset()  # type: ignore[misc]
+        if self.time_feature:
+            shape = (self.buffer_size, self.n_envs)  # type: ignore[attr-defined]
+            self.time_features = np.zeros(shape, dtype=np.float32)
+
+    def get(self, batch_size: int | None = None) -> Generator[Any, None, None]:
+        # Flattened once, with the tensors SB3 flattens (the first call, before generator_ready)
+        if self.time_feature and not self.generator_ready:  # type: ignore[attr-defined]
+            self.time_features = self.swap_and_flatten(self.time_features)  # type: ignore[attr-defined]
+        yield from super().get(batch_size)  # type: ignore[misc]
+
+    def _get_samples(self, batch_inds: np.ndarray, env: VecNormalize | None = None) -> Any:
+        samples = super()._get_samples(batch_inds, env)  # type: ignore[misc]
+        if not self.time_feature:
+            return samples
+        timed = TimedDictRolloutBufferSamples if isinstance(samples.observations, dict) else TimedRolloutBufferSamples
+        time_features = self.to_torch(self.time_features[batch_inds].flatten())  # type: ignore[attr-defined]
+        return timed(*samples, time_features)  # type: ignore[call-arg]
 
     def compute_returns_and_advantage(self, last_values: th.Tensor, dones: np.ndarray) -> None:
         if self.value_target == "discounted_return" and self.gae_lambda != 1.0:
@@ -46,10 +102,12 @@ class PGRolloutBuffer(_ValueTargetMixin, RolloutBuffer):
     SB3's ``RolloutBuffer`` with a choice of value target.
 
     :param value_target: ``"discounted_return"`` (thesis) or ``"lambda_return"`` (SB3)
+    :param time_feature: Also store each observation's ``t / T`` (``time_features``), and hand
+        it out with the samples (``time_features``)
     """
 
-    def __init__(self, *args, value_target: str = "discounted_return", **kwargs):
-        self._init_value_target(value_target)
+    def __init__(self, *args, value_target: str = "discounted_return", time_feature: bool = False, **kwargs):
+        self._init_value_target(value_target, time_feature)
         super().__init__(*args, **kwargs)
 
 
@@ -58,8 +116,10 @@ class PGDictRolloutBuffer(_ValueTargetMixin, DictRolloutBuffer):
     SB3's ``DictRolloutBuffer`` with a choice of value target.
 
     :param value_target: ``"discounted_return"`` (thesis) or ``"lambda_return"`` (SB3)
+    :param time_feature: Also store each observation's ``t / T`` (``time_features``), and hand
+        it out with the samples (``time_features``)
     """
 
-    def __init__(self, *args, value_target: str = "discounted_return", **kwargs):
-        self._init_value_target(value_target)
+    def __init__(self, *args, value_target: str = "discounted_return", time_feature: bool = False, **kwargs):
+        self._init_value_target(value_target, time_feature)
         super().__init__(*args, **kwargs)

@@ -26,7 +26,14 @@ from torch import nn
 
 from sb3_pg.common.buffers import VALUE_TARGETS, PGDictRolloutBuffer, PGRolloutBuffer
 from sb3_pg.common.natural_gradient import assign_flat_parameters, flat_grad, flat_parameters
-from sb3_pg.common.policy_parts import actor_parameters, critic_parameters, distribution_inputs, kl_per_state, torch_distribution
+from sb3_pg.common.policy_parts import (
+    actor_parameters,
+    critic_parameters,
+    distribution_inputs,
+    kl_per_state,
+    torch_distribution,
+    widen_critic_input,
+)
 from sb3_pg.common.rollout import (
     ActionSampler,
     add_transition,
@@ -106,6 +113,11 @@ class PolicyGradientBase(OnPolicyAlgorithm):
     :param bootstrap_time_limits: Where a time limit ends an episode, add ``gamma * V(s_T)`` to
         the last reward (SB3's rollout); ``False`` treats it as terminal, ``V = 0`` after it (the
         thesis's code)
+    :param critic_time_feature: The critic (baseline) also reads ``t / T``, the observation's step
+        within its episode over the env's step limit (``spec.max_episode_steps``); the policy
+        does not (the thesis's code). The critic's MLP is rebuilt one input wider, so SB3's
+        ``policy.predict_values`` / ``evaluate_actions`` / ``forward`` no longer apply to it
+        (``predict`` does). Needs the batched rollout and an env with a step limit
     :param rollout_buffer_class: Rollout buffer class to use. If ``None``, it will be automatically selected.
     :param rollout_buffer_kwargs: Keyword arguments to pass to the rollout buffer on creation.
     :param stats_window_size: Window size for the rollout logging, specifying the number of episodes to average
@@ -147,6 +159,7 @@ class PolicyGradientBase(OnPolicyAlgorithm):
         batched_rollout: bool = True,
         clip_actions: bool = True,
         bootstrap_time_limits: bool = True,
+        critic_time_feature: bool = False,
         rollout_buffer_class: type[RolloutBuffer] | None = None,
         rollout_buffer_kwargs: dict[str, Any] | None = None,
         stats_window_size: int = 100,
@@ -183,11 +196,17 @@ class PolicyGradientBase(OnPolicyAlgorithm):
                 "clip_actions=False and bootstrap_time_limits=False need the batched rollout: SB3's collect_rollouts "
                 "(batched_rollout=False) always clips and bootstraps"
             )
+        if critic_time_feature and not batched_rollout:
+            raise ValueError(
+                "critic_time_feature=True needs the batched rollout: SB3's collect_rollouts (batched_rollout=False) "
+                "runs the policy's own critic, which does not read the time feature"
+            )
         check_positive_int("batch_size", batch_size)
-        if rollout_buffer_class is not None and value_target == "discounted_return":
+        if rollout_buffer_class is not None and (value_target == "discounted_return" or critic_time_feature):
             if not issubclass(rollout_buffer_class, (PGRolloutBuffer, PGDictRolloutBuffer)):
+                needs = "critic_time_feature=True" if critic_time_feature else "value_target='discounted_return'"
                 raise ValueError(
-                    "value_target='discounted_return' needs a rollout buffer derived from "
+                    f"{needs} needs a rollout buffer derived from "
                     f"sb3_pg.common.buffers.PGRolloutBuffer or PGDictRolloutBuffer, got {rollout_buffer_class.__name__}"
                 )
 
@@ -226,6 +245,9 @@ class PolicyGradientBase(OnPolicyAlgorithm):
         self.batched_rollout = batched_rollout
         self.clip_actions = clip_actions
         self.bootstrap_time_limits = bootstrap_time_limits
+        self.critic_time_feature = critic_time_feature
+        if critic_time_feature and self.env is not None:
+            self._time_limit(self.env)  # fails here, not at learn(), for an env without a step limit
         self.normalize_advantage = normalize_advantage
         self.value_target = value_target
         self.step_schedule = step_schedule
@@ -246,10 +268,14 @@ class PolicyGradientBase(OnPolicyAlgorithm):
             dict_obs = isinstance(self.observation_space, spaces.Dict)
             self.rollout_buffer_class = PGDictRolloutBuffer if dict_obs else PGRolloutBuffer
         if issubclass(self.rollout_buffer_class, (PGRolloutBuffer, PGDictRolloutBuffer)):
-            self.rollout_buffer_kwargs = {**self.rollout_buffer_kwargs, "value_target": self.value_target}
+            self.rollout_buffer_kwargs = {**self.rollout_buffer_kwargs, "value_target": self.value_target,
+                                          "time_feature": self.critic_time_feature}
         super()._setup_model()
         if not isinstance(self.policy, ActorCriticPolicy):
             raise TypeError(f"{type(self).__name__} needs an ActorCriticPolicy, got {type(self.policy).__name__}")
+        if self.critic_time_feature:
+            # Before the critic's optimizer is built, and at load before the saved weights are
+            widen_critic_input(self.policy, 1)
         # Built here, not in __init__, so that load(..., custom_objects={"learning_rate": ...})
         # changes the schedules that training then uses
         self.step_size_schedule = StepSizeSchedule(self.lr_schedule, self.step_schedule, self.schedule_delta)
@@ -293,6 +319,32 @@ class PolicyGradientBase(OnPolicyAlgorithm):
 
     # --------------------------------------------------------------- rollouts
 
+    def _time_limit(self, env: VecEnv) -> int:
+        """
+        :return: ``T`` of the critic's time feature: the envs' common step limit, from their spec
+            (``gym.make``), else from a ``TimeLimit`` wrapper around an unregistered env
+        :raises ValueError: if an env has none, or the envs differ
+        """
+        limits = {getattr(spec, "max_episode_steps", None) for spec in env.get_attr("spec")}
+        if None in limits:
+            try:
+                limits = set(env.get_attr("_max_episode_steps"))  # TimeLimit's own
+            except AttributeError:
+                pass
+        if len(limits) != 1 or None in limits:
+            raise ValueError(
+                "critic_time_feature=True needs environments with one step limit (spec.max_episode_steps, or a "
+                f"gymnasium TimeLimit wrapper); got {sorted(limits, key=str)}"
+            )
+        return int(limits.pop())  # type: ignore[arg-type]
+
+    def _start_episode_clocks(self, n_envs: int) -> None:
+        """Each env's step within its episode: 0 where an episode starts (after a reset, or a done)."""
+        episode_steps: np.ndarray | None = getattr(self, "_episode_steps", None)
+        if episode_steps is None or len(episode_steps) != n_envs:
+            self._episode_steps = np.zeros(n_envs, dtype=np.int64)
+        self._episode_steps[np.asarray(self._last_episode_starts, dtype=bool)] = 0
+
     def collect_rollouts(self, env: VecEnv, callback: BaseCallback, rollout_buffer: RolloutBuffer, n_rollout_steps: int) -> bool:
         """
         ``n_steps`` per environment (the batched rollout, or SB3's with ``batched_rollout=False``),
@@ -325,8 +377,10 @@ class PolicyGradientBase(OnPolicyAlgorithm):
         sampler = ActionSampler(self.policy)
         # Computed for the whole batch after the last step
         values = log_probs = None
-        # (buffer row, env index, terminal observation) of each episode cut by a time limit
-        timeouts: list[tuple[int, int, Any]] = []
+        # (buffer row, env index, terminal observation, its step in the episode) of each episode cut by a time limit
+        timeouts: list[tuple[int, int, Any, int]] = []
+        self._start_episode_clocks(env.num_envs)
+        time_limit = self._time_limit(env) if self.critic_time_feature else 1
         while n_steps < n_rollout_steps:
             if self.use_sde and self.sde_sample_freq > 0 and n_steps % self.sde_sample_freq == 0:
                 self.policy.reset_noise(env.num_envs)
@@ -346,17 +400,22 @@ class PolicyGradientBase(OnPolicyAlgorithm):
                 if self.bootstrap_time_limits and done and cut_by_time_limit(infos[idx]):
                     terminal_obs = infos[idx]["terminal_observation"]
                     terminal_value = None  # computed in batch with the others, after the last step
-                    timeouts.append((rollout_buffer.pos, idx, terminal_obs))
+                    timeouts.append((rollout_buffer.pos, idx, terminal_obs, int(self._episode_steps[idx]) + 1))
+            if self.critic_time_feature:
+                rollout_buffer.time_features[rollout_buffer.pos] = self._episode_steps / time_limit  # type: ignore[attr-defined]
             add_transition(rollout_buffer, self._last_obs, actions, rewards, self._last_episode_starts)  # type: ignore[arg-type]
             self._last_obs = new_obs  # type: ignore[assignment]
             self._last_episode_starts = dones
+            self._episode_steps = np.where(dones, 0, self._episode_steps + 1)
 
         fill_values_and_log_probs(self.policy, rollout_buffer, self.action_space)
         if timeouts:
-            rows, envs, terminal = zip(*timeouts, strict=True)
-            terminal_values = predict_values(self.policy, stack_observations(list(terminal)), self.device).cpu().numpy()
-            rollout_buffer.rewards[list(rows), list(envs)] += self.gamma * terminal_values
-        values = predict_values(self.policy, new_obs, self.device)  # type: ignore[arg-type]
+            rows, envs, terminal, terminal_steps = zip(*timeouts, strict=True)
+            terminal_time = np.array(terminal_steps) / time_limit if self.critic_time_feature else None
+            terminal_values = predict_values(self.policy, stack_observations(list(terminal)), self.device, terminal_time)
+            rollout_buffer.rewards[list(rows), list(envs)] += self.gamma * terminal_values.cpu().numpy()
+        last_time = self._episode_steps / time_limit if self.critic_time_feature else None
+        values = predict_values(self.policy, new_obs, self.device, last_time)  # type: ignore[arg-type]
         rollout_buffer.compute_returns_and_advantage(last_values=values, dones=dones)
         callback.update_locals(locals())
         callback.on_rollout_end()
@@ -382,6 +441,7 @@ class PolicyGradientBase(OnPolicyAlgorithm):
         if not np.all(self._last_episode_starts):
             self._last_obs = env.reset()  # type: ignore[assignment]
             self._last_episode_starts = np.ones((n_envs,), dtype=bool)
+        self._start_episode_clocks(n_envs)
         if self.use_sde:
             self.policy.reset_noise(n_envs)
         callback.on_rollout_start()
@@ -390,7 +450,7 @@ class PolicyGradientBase(OnPolicyAlgorithm):
         active = np.arange(n_envs) < self.batch_episodes
         n_started = int(active.sum())
         # Per step, for all envs: what the buffer may keep, and whether it is kept
-        steps: dict[str, list] = {"obs": [], "actions": [], "rewards": [], "dones": [], "kept": []}
+        steps: dict[str, list] = {"obs": [], "actions": [], "rewards": [], "dones": [], "kept": [], "episode_steps": []}
         terminal: dict[tuple[int, int], Any] = {}  # (step, env) -> terminal observation, time limits only
         n_steps = 0
         while active.any():
@@ -414,8 +474,10 @@ class PolicyGradientBase(OnPolicyAlgorithm):
                 info = infos[idx]
                 if self.bootstrap_time_limits and cut_by_time_limit(info):
                     terminal[(n_steps, int(idx))] = info["terminal_observation"]
-            for key, value in zip(steps, (self._last_obs, actions, rewards, dones, active.copy()), strict=True):
+            per_step = (self._last_obs, actions, rewards, dones, active.copy(), self._episode_steps)
+            for key, value in zip(steps, per_step, strict=True):
                 steps[key].append(value)
+            self._episode_steps = np.where(dones, 0, self._episode_steps + 1)
             n_steps += 1
             for idx in np.flatnonzero(dones & active):
                 if n_started < self.batch_episodes:
@@ -437,8 +499,9 @@ class PolicyGradientBase(OnPolicyAlgorithm):
         episodes, back to back), with values, log-probabilities, timeout bootstraps, returns and
         advantages computed for the whole batch.
 
-        :param steps: Per step, for all envs: ``obs``, ``actions``, ``rewards``, ``dones`` and
-            ``kept`` (whether the step belongs to a counted episode)
+        :param steps: Per step, for all envs: ``obs``, ``actions``, ``rewards``, ``dones``,
+            ``kept`` (whether the step belongs to a counted episode) and ``episode_steps`` (the
+            observation's step within its episode)
         :param terminal: ``(step, env) -> terminal observation`` where a time limit ended a kept episode
         """
         assert self.rollout_buffer_class is not None
@@ -474,12 +537,18 @@ class PolicyGradientBase(OnPolicyAlgorithm):
         previous_done = np.vstack([np.ones((1, dones.shape[1]), dtype=bool), dones[:-1]])
         buffer.episode_starts[:, 0] = previous_done[step_index, env_index]
         buffer.pos, buffer.full = n_transitions, True
+        episode_steps = select(steps["episode_steps"])
+        time_limit = self._time_limit(self.env) if self.critic_time_feature else 1  # type: ignore[arg-type]
+        if self.critic_time_feature:
+            buffer.time_features[:, 0] = episode_steps / time_limit  # type: ignore[attr-defined]
         fill_values_and_log_probs(self.policy, buffer, self.action_space)
         if terminal:
             # Time-limit truncation: bootstrap with the value of the final state (as SB3)
             row_of = {(int(t), int(e)): row for row, (e, t) in enumerate(order)}
             rows = [row_of[key] for key in terminal]
-            terminal_values = predict_values(self.policy, stack_observations(list(terminal.values())), self.device)
+            terminal_time = (episode_steps[rows] + 1) / time_limit if self.critic_time_feature else None
+            terminal_values = predict_values(self.policy, stack_observations(list(terminal.values())), self.device,
+                                             terminal_time)
             rewards[rows] += self.gamma * terminal_values.cpu().numpy()
         buffer.rewards[:, 0] = rewards
         # Every episode is complete: the step after the last one is an episode start
@@ -608,16 +677,17 @@ class PolicyGradientBase(OnPolicyAlgorithm):
         targets = data.returns
         if self.value_target_mixing > 0:
             targets = (1.0 - self.value_target_mixing) * data.returns + self.value_target_mixing * data.old_values
+        time = data.time_features if self.critic_time_feature else None  # type: ignore[attr-defined]
         phi_k = flat_parameters(params)
         with th.no_grad():
-            loss_before = value_loss(self.policy, data.observations, targets).item()
+            loss_before = value_loss(self.policy, data.observations, targets, time).item()
         if self.value_fitter == "lbfgs":
-            fit_full_batch_lbfgs(self.policy, self.critic_optimizer, data.observations, targets)  # type: ignore[arg-type]
+            fit_full_batch_lbfgs(self.policy, self.critic_optimizer, data.observations, targets, time)  # type: ignore[arg-type]
         else:
             fit_minibatch_adam(self.policy, self.critic_optimizer, data.observations, targets, self.n_critic_updates,
-                               self.batch_size)
+                               self.batch_size, time)
         with th.no_grad():
-            loss_after = value_loss(self.policy, data.observations, targets).item()
+            loss_after = value_loss(self.policy, data.observations, targets, time).item()
         if not math.isfinite(loss_after) or not bool(th.isfinite(flat_parameters(params)).all()):
             assign_flat_parameters(params, phi_k)
             self.critic_optimizer.state.clear()

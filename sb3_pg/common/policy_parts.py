@@ -5,11 +5,14 @@ that define the action distribution, and the mean KL divergence between two poli
 """
 
 from collections.abc import Sequence
+from functools import partial
 
+import numpy as np
 import torch as th
 from stable_baselines3.common.distributions import DiagGaussianDistribution, StateDependentNoiseDistribution
 from stable_baselines3.common.policies import ActorCriticPolicy
 from stable_baselines3.common.preprocessing import preprocess_obs
+from stable_baselines3.common.torch_layers import MlpExtractor
 from stable_baselines3.common.type_aliases import PyTorchObs
 from torch import nn
 
@@ -62,7 +65,22 @@ def _features(policy: ActorCriticPolicy, obs: PyTorchObs, extractor: nn.Module) 
     return extractor(preprocess_obs(obs, policy.observation_space, normalize_images=policy.normalize_images))
 
 
-def predict_values_for_fit(policy: ActorCriticPolicy, obs: PyTorchObs) -> th.Tensor:
+def critic_forward(policy: ActorCriticPolicy, features: th.Tensor, time_feature: th.Tensor | None = None) -> th.Tensor:
+    """
+    The critic after the features extractor.
+
+    :param policy: The actor-critic policy
+    :param features: The critic's features
+    :param time_feature: ``t / T`` of each observation, for a critic widened by
+        :func:`widen_critic_input`; ``None`` for SB3's critic
+    :return: Flat tensor of values
+    """
+    if time_feature is not None:
+        features = th.cat([features, time_feature.reshape(-1, 1).to(features.dtype)], dim=1)
+    return policy.value_net(policy.mlp_extractor.forward_critic(features)).flatten()
+
+
+def predict_values_for_fit(policy: ActorCriticPolicy, obs: PyTorchObs, time_feature: th.Tensor | None = None) -> th.Tensor:
     """
     Value predictions whose graph reaches the critic's parameters only.
 
@@ -71,6 +89,7 @@ def predict_values_for_fit(policy: ActorCriticPolicy, obs: PyTorchObs) -> th.Ten
 
     :param policy: The actor-critic policy
     :param obs: Observations
+    :param time_feature: ``t / T`` of each observation (see :func:`critic_forward`)
     :return: Flat tensor of values
     """
     if policy.share_features_extractor:
@@ -78,7 +97,49 @@ def predict_values_for_fit(policy: ActorCriticPolicy, obs: PyTorchObs) -> th.Ten
             features = _features(policy, obs, policy.features_extractor)
     else:
         features = _features(policy, obs, policy.vf_features_extractor)
-    return policy.value_net(policy.mlp_extractor.forward_critic(features)).flatten()
+    return critic_forward(policy, features, time_feature)
+
+
+@th.no_grad()
+def critic_values(policy: ActorCriticPolicy, obs: PyTorchObs, time_feature: th.Tensor | None = None) -> th.Tensor:
+    """
+    :param policy: The actor-critic policy
+    :param obs: Observations
+    :param time_feature: ``t / T`` of each observation (see :func:`critic_forward`); ``None``:
+        SB3's own ``policy.predict_values``
+    :return: Flat tensor of values, without a graph
+    """
+    if time_feature is None:
+        return policy.predict_values(obs).flatten()
+    return critic_forward(policy, _features(policy, obs, policy.vf_features_extractor), time_feature)
+
+
+def widen_critic_input(policy: ActorCriticPolicy, n_extra_inputs: int) -> None:
+    """
+    Rebuild the critic's MLP (``mlp_extractor.value_net``, ``value_net``) to read the features
+    and ``n_extra_inputs`` more numbers, initialised as SB3 initialises it; the actor and the
+    features extractors are untouched. The policy's ``predict_values``, ``evaluate_actions``
+    and ``forward`` then no longer apply (they pass the features alone): values come from
+    :func:`critic_values` and :func:`predict_values_for_fit` with the extra inputs.
+
+    :param policy: An ``ActorCriticPolicy`` with SB3's ``MlpExtractor``
+    :param n_extra_inputs: How many inputs to add
+    :raises ValueError: for another ``mlp_extractor`` (a custom ``_build_mlp_extractor``)
+    """
+    if type(policy.mlp_extractor) is not MlpExtractor:
+        raise ValueError(
+            f"a critic with extra inputs is built from SB3's MlpExtractor; this policy's mlp_extractor is a "
+            f"{type(policy.mlp_extractor).__name__}"
+        )
+    wider = MlpExtractor(policy.features_dim + n_extra_inputs, net_arch=policy.net_arch, activation_fn=policy.activation_fn,
+                         device=policy.device)
+    policy.mlp_extractor.value_net = wider.value_net
+    policy.mlp_extractor.latent_dim_vf = wider.latent_dim_vf
+    policy.value_net = th.nn.Linear(wider.latent_dim_vf, 1).to(policy.device)
+    if policy.ortho_init:
+        # SB3's gains (ActorCriticPolicy._build)
+        policy.mlp_extractor.value_net.apply(partial(policy.init_weights, gain=np.sqrt(2)))
+        policy.value_net.apply(partial(policy.init_weights, gain=1))
 
 
 class ActorModule(nn.Module):

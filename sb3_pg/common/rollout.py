@@ -17,7 +17,7 @@ from stable_baselines3.common.policies import ActorCriticPolicy
 from stable_baselines3.common.type_aliases import PyTorchObs
 from stable_baselines3.common.utils import obs_as_tensor
 
-from sb3_pg.common.policy_parts import ActorModule
+from sb3_pg.common.policy_parts import ActorModule, critic_values, distribution_inputs
 
 
 class ActionSampler:
@@ -123,16 +123,23 @@ def stack_observations(observations: list[Any]) -> np.ndarray | dict[str, np.nda
 
 
 @th.no_grad()
-def predict_values(policy: ActorCriticPolicy, obs: np.ndarray | dict[str, np.ndarray], device: th.device) -> th.Tensor:
-    """:return: the critic's values of a batch of numpy observations, flat"""
-    return policy.predict_values(obs_as_tensor(obs, device)).flatten()
+def predict_values(
+    policy: ActorCriticPolicy, obs: np.ndarray | dict[str, np.ndarray], device: th.device, time_feature: np.ndarray | None = None
+) -> th.Tensor:
+    """
+    :param time_feature: ``t / T`` of each observation, for a critic that reads it; else ``None``
+    :return: the critic's values of a batch of numpy observations, flat
+    """
+    time = th.as_tensor(time_feature, device=device) if time_feature is not None else None
+    return critic_values(policy, obs_as_tensor(obs, device), time)
 
 
 @th.no_grad()
 def fill_values_and_log_probs(policy: ActorCriticPolicy, buffer: RolloutBuffer, action_space: spaces.Space) -> None:
     """
     Write the critic's values and the log-probabilities of the stored actions into a filled
-    buffer, with one ``evaluate_actions`` pass over all of it.
+    buffer, with one ``evaluate_actions`` pass over all of it (the actor, then the critic with
+    the buffer's ``time_features``, for a critic that reads them).
 
     :param policy: The policy that collected the buffer, unchanged since
     :param buffer: A full rollout buffer (``buffer.full``), not yet flattened by ``get()``
@@ -147,6 +154,12 @@ def fill_values_and_log_probs(policy: ActorCriticPolicy, buffer: RolloutBuffer, 
     actions = th.as_tensor(_flat(buffer.actions, n_steps).astype(np.float32, copy=False), device=policy.device)
     if isinstance(action_space, spaces.Discrete):
         actions = actions.long().flatten()
-    values, log_probs, _ = policy.evaluate_actions(obs_as_tensor(obs, policy.device), actions)
+    obs_tensor = obs_as_tensor(obs, policy.device)
+    if getattr(buffer, "time_feature", False):
+        time = th.as_tensor(buffer.time_features[:n_steps].reshape(-1), device=policy.device)  # type: ignore[attr-defined]
+        values = critic_values(policy, obs_tensor, time)
+        log_probs = policy.action_dist.proba_distribution(*distribution_inputs(policy, obs_tensor)).log_prob(actions)
+    else:
+        values, log_probs, _ = policy.evaluate_actions(obs_tensor, actions)
     buffer.values[:] = values.reshape(n_steps, n_envs).cpu().numpy()
     buffer.log_probs[:] = log_probs.reshape(n_steps, n_envs).cpu().numpy()

@@ -56,7 +56,7 @@ LunarLanderContinuous-v3:
   line_search_max_iter: 10
 
 # 6-d action: target_kl 0.04 x 6, cg_damping 0.1 x 6
-HalfCheetah-v5:
+HalfCheetah-v5: &mujoco
   normalize: true
   n_envs: 2
   n_timesteps: !!float 1e6
@@ -75,3 +75,22 @@ HalfCheetah-v5:
   value_target: lambda_return
   normalize_advantage: true
   line_search_max_iter: 10
+
+# rl-zoo's Hopper-v4, Walker2d-v4, Ant-v4 (HalfCheetah's with target_kl 0.01), translated:
+# 3-d action: target_kl 0.01 x 3, cg_damping 0.1 x 3
+Hopper-v5:
+  <<: *mujoco
+  cg_damping: 0.3
+  target_kl: 0.03
+
+# 6-d action
+Walker2d-v5:
+  <<: *mujoco
+  cg_damping: 0.6
+  target_kl: 0.06
+
+# 8-d action
+Ant-v5:
+  <<: *mujoco
+  cg_damping: 0.8
+  target_kl: 0.08

@@ -13,6 +13,10 @@ CartPole-v0:
   step_schedule: harmonic
   schedule_delta: 1
   policy_kwargs: "dict(net_arch=dict(pi=[32], vf=[32]), activation_fn=nn.ELU, optimizer_class=th.optim.SGD)"
+  # the thesis's code, where the text is silent (docs/hyperparameters.md)
+  bootstrap_time_limits: false
+  critic_time_feature: true
+  value_target_mixing: 0.1
   callback:
     - sb3_pg.common.callbacks.StopTrainingOnIterations:
         max_iterations: 200

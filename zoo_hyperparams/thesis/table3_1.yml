@@ -11,6 +11,14 @@ MountainCarContinuous-v0:
   gae_lambda: 1.0
   learning_rate: 0.1
   policy_kwargs: "dict(net_arch=dict(pi=[32], vf=[32]), activation_fn=nn.ELU)"
+  # the thesis's code, where the text is silent (docs/hyperparameters.md)
+  clip_actions: false
+  bootstrap_time_limits: false
+  critic_time_feature: true
+  value_target_mixing: 0.1
+  cg_damping: !!float 1e-3
+  cg_max_steps: 10
+  fisher_sample_fraction: 0.4
   callback:
     - sb3_pg.common.callbacks.StopTrainingOnIterations:
         max_iterations: 1
