@@ -15,7 +15,7 @@ release = version = (ROOT / "sb3_pg" / "version.txt").read_text().strip()
 extensions = ["myst_parser", "sphinx.ext.autodoc", "sphinx.ext.napoleon", "sphinx.ext.viewcode"]
 source_suffix = {".rst": "restructuredtext", ".md": "markdown"}
 # The benchmark runs' outputs are linked from benchmarks.md as files; the summaries are pages
-exclude_patterns = ["_build", "benchmarks/*/runs"]
+exclude_patterns = ["_build", "benchmarks/*/runs", "benchmarks/previous_settings/*/runs"]
 myst_heading_anchors = 3
 html_theme = "sphinx_rtd_theme"
 html_title = f"sb3-pg {release}"

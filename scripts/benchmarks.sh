@@ -7,27 +7,55 @@ cd "$(dirname "$0")/.."
 JOBS=${JOBS:-2}
 B=docs/benchmarks
 
-# Thesis Fig. 4.3 (left) and Fig. 2.6: TRPO (Table 4.2, Mlp:32:elu) vs VanillaPG + Adam
-# (Mlp:64-64:elu) on CartPole-v0, gamma 0.99, lambda in {0.96, ..., 1}, 7 seeds each
-sb3-pg benchmark --out $B/fig4.3_cartpole --n-jobs $JOBS --seeds 0 1 2 3 4 5 6 --runs \
-  table4.2-cartpole+gae_lambda=0.97 table4.2-cartpole+gae_lambda=0.98 table4.2-cartpole+gae_lambda=0.99 \
-  table4.2-cartpole+gae_lambda=1.0 fig2.6-cartpole-adam+gae_lambda=0.96 fig2.6-cartpole-adam+gae_lambda=0.97 \
-  fig2.6-cartpole-adam+gae_lambda=0.98 fig2.6-cartpole-adam+gae_lambda=0.99 fig2.6-cartpole-adam+gae_lambda=1.0
+# The thesis's classic-control experiments with the thesis's code's settings where the text is
+# silent (issue 10). The runs before that, with our earlier settings, are in
+# docs/benchmarks/previous_settings/ (made by the same commands at commit 39fc70d).
 
-# Thesis Fig. 2.4 (a subset of the gamma/lambda grid): Algorithm 2, Mlp:32:elu, SGD 1/k
-sb3-pg benchmark --out $B/fig2.4_cartpole --n-jobs $JOBS --seeds 0 1 2 3 4 5 6 --per-seed --runs \
-  alg2-cartpole+gamma=0.98+gae_lambda=0.97 alg2-cartpole+gamma=0.99+gae_lambda=0.97 \
-  alg2-cartpole+gamma=0.99+gae_lambda=0.99 alg2-cartpole+gamma=0.999+gae_lambda=0.97
+# Thesis Fig. 2.3, 3.1 and 4.3 (right): Vanilla (Algorithm 1), NPG and TRPO on
+# MountainCarContinuous-v0, Linear policy, 20 episodes per iteration, the thesis's iterations
+# (200, 200, 100), 7 seeds as the thesis
+sb3-pg benchmark --out $B/mountaincar --n-jobs $JOBS --seeds 0 1 2 3 4 5 6 --per-seed --runs \
+  table4.2-mountaincar fig3.1-npg-mountaincar alg1-mountaincar
 
-# Thesis Fig. 3.2: NPG + GAE on CartPole-v0, gamma 0.99, lambda in {0.96, ..., 1}
+# Which of the thesis's code's settings the MountainCar TRPO result depends on: each one back to
+# its SB3 / earlier value, the others kept, 7 seeds each. The full configuration's runs are the
+# mountaincar ones (the same command), copied rather than run twice
+mkdir -p $B/ablation_mountaincar/runs && cp -rn $B/mountaincar/runs/table4.2-mountaincar $B/ablation_mountaincar/runs/
+sb3-pg benchmark --out $B/ablation_mountaincar --n-jobs $JOBS --seeds 0 1 2 3 4 5 6 --runs \
+  table4.2-mountaincar table4.2-mountaincar+clip_actions=True table4.2-mountaincar+bootstrap_time_limits=True \
+  table4.2-mountaincar+critic_time_feature=False table4.2-mountaincar+value_target_mixing=0.0 \
+  table4.2-mountaincar+cg_damping=0.1 table4.2-mountaincar+fisher_sample_fraction=None \
+  table4.2-mountaincar+normalize_advantage=True
+
+# Thesis Table 3.1: mean KL after one NPG update, alpha = beta, 7 seeds
+sb3-pg benchmark --out $B/table3.1 --n-jobs $JOBS --seeds 0 1 2 3 4 5 6 --runs \
+  table3.1-npg-kl+learning_rate=0.1 table3.1-npg-kl+learning_rate=0.2 table3.1-npg-kl+learning_rate=0.3 \
+  table3.1-npg-kl+learning_rate=0.4 table3.1-npg-kl+learning_rate=0.5 table3.1-npg-kl+learning_rate=0.6
+
+# Thesis Fig. 3.2: NPG + GAE on CartPole-v0, alpha_k = 1/k (beta 1), gamma 0.99, lambda in {0.96, ..., 1}
 sb3-pg benchmark --out $B/fig3.2_cartpole --n-jobs $JOBS --seeds 0 1 2 3 4 5 6 --runs \
   fig3.2-npg-cartpole+gae_lambda=0.96 fig3.2-npg-cartpole+gae_lambda=0.97 fig3.2-npg-cartpole+gae_lambda=0.98 \
   fig3.2-npg-cartpole+gae_lambda=0.99 fig3.2-npg-cartpole+gae_lambda=1.0
 
-# Thesis Table 3.1: mean KL after one NPG update, alpha = beta
-sb3-pg benchmark --out $B/table3.1 --n-jobs $JOBS --seeds 0 1 2 --runs \
-  table3.1-npg-kl+learning_rate=0.1 table3.1-npg-kl+learning_rate=0.2 table3.1-npg-kl+learning_rate=0.3 \
-  table3.1-npg-kl+learning_rate=0.4 table3.1-npg-kl+learning_rate=0.5 table3.1-npg-kl+learning_rate=0.6
+# Thesis Fig. 4.3 (left): TRPO (Table 4.2, Mlp:32:elu) vs VanillaPG + Adam (Mlp:64-64:elu) on
+# CartPole-v0 over gamma x lambda in {0.97, 0.98, 0.99, 1}^2, 7 seeds each
+GRID=()
+for g in 0.97 0.98 0.99 1.0; do
+  for l in 0.97 0.98 0.99 1.0; do
+    GRID+=(table4.2-cartpole+gamma=$g+gae_lambda=$l fig2.6-cartpole-adam+gamma=$g+gae_lambda=$l)
+  done
+done
+sb3-pg benchmark --out $B/fig4.3_cartpole --n-jobs $JOBS --seeds 0 1 2 3 4 5 6 --runs "${GRID[@]}"
+
+# Thesis Fig. 2.4: Algorithm 2, Mlp:32:elu, SGD 1/k, 16 (gamma, lambda) pairs, 7 seeds each. The
+# text names gamma 0.98, 0.99, 0.999; 0.97 and lambda in {0.96, ..., 0.99} (Fig. 2.6's) are ours
+GRID=()
+for g in 0.97 0.98 0.99 0.999; do
+  for l in 0.96 0.97 0.98 0.99; do
+    GRID+=(alg2-cartpole+gamma=$g+gae_lambda=$l)
+  done
+done
+sb3-pg benchmark --out $B/fig2.4_cartpole --n-jobs $JOBS --seeds 0 1 2 3 4 5 6 --runs "${GRID[@]}"
 
 # Our TRPO vs sb3-contrib's with rl-zoo's tuned settings (benchmark/*.yml), same budget and seeds
 Z=zoo_hyperparams/benchmark
@@ -36,12 +64,6 @@ for env in CartPole-v1 Pendulum-v1 LunarLanderContinuous-v3 HalfCheetah-v5; do
   RUNS+=(sb3pg_trpo:$env@$Z/sb3pg_trpo.yml trpo:$env@$Z/trpo.yml)
 done
 sb3-pg benchmark --out $B/trpo_vs_contrib --n-jobs $JOBS --seeds 0 1 2 3 4 -n 100000 --x-axis timesteps --runs "${RUNS[@]}"
-
-# Thesis Fig. 2.3, 3.1 and 4.3 (right): Vanilla (Algorithm 1), NPG and TRPO on
-# MountainCarContinuous-v0, Linear policy, 20 episodes per iteration, the thesis's iterations
-# (200, 200, 100), 7 seeds as the thesis
-sb3-pg benchmark --out $B/mountaincar --n-jobs $JOBS --seeds 0 1 2 3 4 5 6 --per-seed --runs \
-  table4.2-mountaincar fig3.1-npg-mountaincar alg1-mountaincar
 
 # Thesis Tables 4.2 and 4.3: TRPO on LunarLanderContinuous, 500 iterations of 10000 steps:
 # Mlp:100-50-25:elu with delta 0.001 (gamma 0.98, lambda 0.99) vs Mlp:32:elu with delta 0.01; 2 seeds
