@@ -145,3 +145,53 @@ def test_algos_times_envs_with_a_config_folder(tmp_path, monkeypatch):
     assert len(seen) == 8
     with pytest.raises(UsageError, match="go together"):
         main(["--algos", "trpo", "--out", str(tmp_path / "out")])
+
+
+def _manual_returns(model, env_id, seed, n_episodes, obs_rms=None, clip_obs=10.0, epsilon=1e-8):
+    # An independent evaluation: a plain gymnasium loop, the VecEnv's seeding (seed, then no reseed)
+    import gymnasium as gym
+
+    env = gym.make(env_id)
+    returns = []
+    for episode in range(n_episodes):
+        obs, _ = env.reset(seed=seed if episode == 0 else None)
+        total, done = 0.0, False
+        while not done:
+            if obs_rms is not None:
+                obs = np.clip((obs - obs_rms.mean) / np.sqrt(obs_rms.var + epsilon), -clip_obs, clip_obs).astype(np.float32)
+            action, _ = model.predict(obs, deterministic=True)
+            obs, reward, terminated, truncated, _ = env.step(action)
+            total += float(reward)
+            done = terminated or truncated
+        returns.append(total)
+    return returns
+
+
+@pytest.mark.parametrize("spec", ["sb3pg_trpo:CartPole-v1+n_envs=1+n_steps=64",
+                                  "trpo:Pendulum-v1+n_envs=1+n_steps=64+normalize=True"])
+def test_evaluation_of_the_final_policy(tmp_path, spec):
+    import pickle
+
+    from rl_zoo3.utils import ALGOS
+
+    from sb3_pg.zoo import register
+
+    main(["--runs", spec, "--seeds", "3", "-n", "128", "--out", str(tmp_path), "--eval-episodes", "3"])
+    parsed = parse_spec(spec)
+    folder = run_folder(tmp_path, parsed, 3)
+    evaluation = json.loads((folder / "evaluation.json").read_text())
+    register()
+    (model_path,) = folder.glob(f"zoo/*/*/{parsed.env}.zip")
+    model = ALGOS[parsed.algo].load(model_path, device="cpu")
+    stats = model_path.parent / parsed.env / "vecnormalize.pkl"
+    obs_rms = pickle.loads(stats.read_bytes()).obs_rms if "normalize" in spec else None
+    assert stats.exists() == ("normalize" in spec)
+    expected = _manual_returns(model, parsed.env, 10_000 + 3, 3, obs_rms)
+    np.testing.assert_allclose(evaluation["returns"], expected, rtol=1e-5)
+    assert evaluation["mean_return"] == pytest.approx(np.mean(expected))
+    table = (tmp_path / "summary.md").read_text()
+    assert "deterministic evaluation" in table and f"{np.mean(expected):.1f} +- nan (1)" in table
+    # Like a run, a finished evaluation is not repeated
+    stamp = (folder / "evaluation.json").stat().st_mtime_ns
+    main(["--runs", spec, "--seeds", "3", "-n", "128", "--out", str(tmp_path), "--eval-episodes", "3"])
+    assert (folder / "evaluation.json").stat().st_mtime_ns == stamp

@@ -14,8 +14,12 @@ Each run trains with ``sb3-pg train ... --progress-csv`` in its own folder
 ``<out>/runs/<label>/<env>/seed<k>/`` (rl-zoo's monitor CSVs, ``progress.csv`` with every
 ``train/`` diagnostic per iteration, the model) and writes ``result.json`` (wall time, FPS) when it
 finishes; a run with a ``result.json`` is not re-run, an unfinished one is started again.
-``<out>/summary.md``, ``<out>/summary.csv`` and ``<out>/<env>_*.png`` are rewritten from all
-finished runs at the end (or alone with ``--summarize-only``).
+With ``--eval-episodes N`` each finished run's final policy is also evaluated: ``N`` episodes with
+deterministic actions on a fresh env (seed ``10000 + seed``; the run's ``VecNormalize``
+statistics, frozen, where it had them), written to ``evaluation.json`` (once: like a run, a
+finished evaluation is not repeated). ``<out>/summary.md``, ``<out>/summary.csv`` and
+``<out>/<env>_*.png`` are rewritten from all finished runs at the end (or alone with
+``--summarize-only``).
 """
 
 import argparse
@@ -131,6 +135,51 @@ def run_one(out: Path, spec: Spec, seed: int, n_timesteps: int | None) -> dict:
     return result
 
 
+#: Seed offset of the evaluation env, so that it never replays a training env's episodes
+EVALUATION_SEED_OFFSET = 10_000
+
+
+def evaluate_run(out: Path, spec: Spec, seed: int, n_episodes: int) -> dict:
+    """
+    Evaluate a finished run's final model with deterministic actions, unless its
+    ``evaluation.json`` exists; :return: the evaluation (``{}`` for an unfinished run)
+    """
+    folder = run_folder(out, spec, seed)
+    path = folder / "evaluation.json"
+    if path.exists():
+        return json.loads(path.read_text())
+    if not (folder / "result.json").exists():
+        return {}
+    import yaml
+    from rl_zoo3.utils import ALGOS
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.evaluation import evaluate_policy
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from sb3_pg.zoo import register
+
+    register()
+    (model_path,) = folder.glob(f"zoo/*/*/{spec.env}.zip")
+    config = yaml.load((model_path.parent / spec.env / "config.yml").read_text(), Loader=yaml.UnsafeLoader)
+    hyperparams = dict(config)
+    if any(hyperparams.get(key) for key in ("env_wrapper", "frame_stack", "vec_env_wrapper")):
+        raise UsageError(f"{spec.label}: --eval-episodes does not rebuild env wrappers (env_wrapper, frame_stack)")
+    env = make_vec_env(spec.env, n_envs=1, seed=EVALUATION_SEED_OFFSET + seed, env_kwargs=hyperparams.get("env_kwargs"))
+    stats = model_path.parent / spec.env / "vecnormalize.pkl"
+    if stats.exists():
+        env = VecNormalize.load(str(stats), env)
+        env.training, env.norm_reward = False, False
+    model = ALGOS[spec.algo].load(model_path, device="cpu")
+    episode_returns, episode_lengths = evaluate_policy(model, env, n_eval_episodes=n_episodes, deterministic=True,
+                                                       return_episode_rewards=True)
+    env.close()
+    returns, lengths = np.asarray(episode_returns, dtype=float), np.asarray(episode_lengths, dtype=int)
+    evaluation = dict(episodes=n_episodes, deterministic=True, mean_return=float(np.mean(returns)),
+                      std_return=float(np.std(returns)), returns=returns.tolist(), lengths=lengths.tolist())
+    path.write_text(json.dumps(evaluation, indent=1))
+    return evaluation
+
+
 def progress_path(folder: Path) -> Path:
     (path,) = folder.glob("zoo/*/*/progress.csv")
     return path
@@ -175,6 +224,9 @@ def collect(out: Path, specs: list[Spec], seeds: list[int]) -> dict[tuple[str, s
             if result_path.exists():
                 result = json.loads(result_path.read_text())
                 result["progress"] = read_progress(progress_path(result_path.parent))
+                evaluation_path = result_path.parent / "evaluation.json"
+                if evaluation_path.exists():
+                    result["evaluation"] = json.loads(evaluation_path.read_text())
                 runs.setdefault((spec.label, spec.env), []).append(result)
     return runs
 
@@ -191,6 +243,8 @@ def summarize(out: Path, runs: dict[tuple[str, str], list[dict]]) -> list[dict]:
             above = np.flatnonzero(average_return > threshold) if threshold is not None else np.array([], dtype=int)
             reached.append(series(result["progress"], "time/total_timesteps")[above[0]] if len(above) else math.nan)
         final_mean, final_se = _mean_se(np.array(finals))
+        evaluations = np.array([r["evaluation"]["mean_return"] if "evaluation" in r else math.nan for r in results])
+        eval_mean, eval_se = _mean_se(evaluations)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)  # sb3-contrib logs no entropy
             kl = float(np.nanmean([np.nanmean(series(r["progress"], "train/kl_divergence")) for r in results]))
@@ -202,16 +256,21 @@ def summarize(out: Path, runs: dict[tuple[str, str], list[dict]]) -> list[dict]:
             timesteps=int(np.mean([r["timesteps"] for r in results])),
             wall_time_s=float(np.mean([r["wall_time_s"] for r in results])), fps=float(np.mean([r["fps"] for r in results])),
             per_seed=" ".join(f"{v:.0f}" for v in finals), mean_kl=kl,
+            eval_return_mean=eval_mean, eval_return_se=eval_se, eval_seeds=int(np.sum(~np.isnan(evaluations))),
+            eval_per_seed=" ".join(f"{v:.0f}" for v in evaluations if not math.isnan(v)),
         ))
     with open(out / "summary.csv", "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=list(rows[0]) if rows else ["label"])
         writer.writeheader()
         writer.writerows(rows)
     # A title, so that the docs build the summary as a page of its own
+    evaluated = any(r["eval_seeds"] for r in rows)
+    eval_header = " deterministic evaluation (mean +- s.e.) | evaluation per seed |" if evaluated else ""
     lines = [f"# Benchmark summary: {out.name}", "",
              "| configuration | env | seeds | final AverageReturn (mean +- s.e.) | per seed | solved (threshold) "
-             "| timesteps to solve (mean of solved) | timesteps | wall time per run (s) | FPS | mean KL per update |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
+             "| timesteps to solve (mean of solved) | timesteps | wall time per run (s) | FPS | mean KL per update |"
+             + eval_header,
+             "|---|---|---|---|---|---|---|---|---|---|---|" + ("---|---|" if evaluated else "")]
     for r in rows:
         solved_text = (f"{round(r['solved_fraction'] * r['seeds'])}/{r['seeds']} (> {r['threshold']:g})"
                        if r["threshold"] is not None else "n/a")
@@ -219,7 +278,9 @@ def summarize(out: Path, runs: dict[tuple[str, str], list[dict]]) -> list[dict]:
         lines.append(f"| {r['label']} | {r['env']} | {r['seeds']} | {r['final_return_mean']:.1f} +- {r['final_return_se']:.1f} "
                      f"| {r['per_seed']} | {solved_text} | {to_solve} | {r['timesteps']} | {r['wall_time_s']:.0f} "
                      f"| {r['fps']:.0f} "
-                     f"| {r['mean_kl']:.2g} |")
+                     f"| {r['mean_kl']:.2g} |"
+                     + (f" {r['eval_return_mean']:.1f} +- {r['eval_return_se']:.1f} ({r['eval_seeds']}) | {r['eval_per_seed']} |"
+                        if evaluated else ""))
     (out / "summary.md").write_text("\n".join(lines) + "\n")
     return rows
 
@@ -313,6 +374,8 @@ def main(argv: list[str]) -> None:
     parser.add_argument("--x-axis", choices=["iterations", "timesteps"], default="iterations")
     parser.add_argument("--per-seed", action="store_true", help="also plot each seed's curve")
     parser.add_argument("--summarize-only", action="store_true", help="do not train; summarise the finished runs")
+    parser.add_argument("--eval-episodes", type=int, default=0,
+                        help="evaluate each finished run's final policy over this many deterministic episodes")
     args = parser.parse_args(argv)
     if bool(args.algos) != bool(args.envs):
         raise UsageError("--algos and --envs go together")
@@ -326,11 +389,17 @@ def main(argv: list[str]) -> None:
     specs = [parse_spec(text) for text in texts]
     if args.n_jobs < 1:
         raise UsageError(f"--n-jobs must be >= 1, got {args.n_jobs}")
+    if args.eval_episodes < 0:
+        raise UsageError(f"--eval-episodes must be >= 0, got {args.eval_episodes}")
     args.out.mkdir(parents=True, exist_ok=True)
     if not args.summarize_only:
         jobs = [(spec, seed) for seed in args.seeds for spec in specs]
         with ThreadPoolExecutor(args.n_jobs) as pool:
             list(pool.map(lambda job: run_one(args.out, job[0], job[1], args.n_timesteps), jobs))
+    if args.eval_episodes:
+        for seed in args.seeds:
+            for spec in specs:
+                evaluate_run(args.out, spec, seed, args.eval_episodes)
     runs = collect(args.out, specs, args.seeds)
     if not runs:
         raise UsageError(f"no finished runs under {args.out}")
