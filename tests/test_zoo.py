@@ -173,6 +173,33 @@ def test_benchmark_configs_differ_only_where_the_meaning_differs():
             assert ours[env_id][key] == (pytest.approx(value) if isinstance(value, float) else value), (env_id, key)
 
 
+def test_default_entries_are_rl_zoos_tuned_sb3_contrib_entries_translated():
+    # Every default entry of sb3pg_trpo.yml but the classic-control thesis ones (and `default`)
+    # is rl-zoo's own trpo.yml entry (its -v4 one for a MuJoCo -v5 env) plus the translation
+    import os
+
+    import gymnasium as gym
+    import rl_zoo3
+
+    ours = yaml.safe_load((hyperparams_dir() / "sb3pg_trpo.yml").read_text())
+    zoo = yaml.load(open(os.path.join(os.path.dirname(rl_zoo3.__file__), "hyperparams", "trpo.yml")), Loader=yaml.UnsafeLoader)
+    thesis = {"default", "MountainCarContinuous-v0", "CartPole-v0"}
+    translation = {"value_fitter": "adam", "value_target": "lambda_return", "normalize_advantage": True,
+                   "line_search_max_iter": 10}
+    assert {"HalfCheetah-v5", "Hopper-v5", "Walker2d-v5", "Ant-v5", "LunarLanderContinuous-v3", "BipedalWalker-v3"} <= set(ours)
+    for env_id in set(ours) - thesis:
+        theirs = zoo[env_id.replace("-v5", "-v4")]
+        space = gym.make(env_id).action_space
+        action_dim = int(np.prod(space.shape)) if isinstance(space, gym.spaces.Box) else 1
+        expected = {"gae_lambda": 0.95, **theirs, **translation, "target_kl": theirs.get("target_kl", 0.01) * action_dim}
+        if action_dim > 1:
+            expected["cg_damping"] = theirs.get("cg_damping", 0.1) * action_dim
+        assert ours[env_id].keys() == expected.keys(), env_id
+        for key, value in expected.items():
+            assert ours[env_id][key] == (pytest.approx(value) if isinstance(value, float) else value), (env_id, key)
+        assert ours[env_id]["n_timesteps"] <= 1e6, env_id  # no default entry is a multi-hour run
+
+
 def run_main(capsys, *args):
     with pytest.raises(SystemExit) as raised:
         main(list(args))

@@ -85,3 +85,155 @@ Pendulum-v1:
   gae_lambda: 0.95
   target_kl: 0.01
   policy_kwargs: "dict(net_arch=dict(pi=[64, 64], vf=[64, 64]), activation_fn=nn.Tanh)"
+
+# ours: sb3pg_trpo.yml's LunarLander-v3 entry without the line search (TRPO = NPG + Algorithm 4)
+LunarLander-v3:
+  gae_lambda: 0.98
+  n_envs: 2
+  n_timesteps: !!float 200000
+  policy: 'MlpPolicy'
+  n_steps: 512
+  cg_damping: 0.01
+  gamma: 0.99
+  n_critic_updates: 15
+  value_fitter: 'adam'
+  value_target: 'lambda_return'
+  normalize_advantage: true
+  target_kl: 0.01
+  critic_learning_rate: !!float 0.001
+
+# ours: sb3pg_trpo.yml's LunarLanderContinuous-v3 entry without the line search (TRPO = NPG + Algorithm 4)
+LunarLanderContinuous-v3:
+  gae_lambda: 0.95
+  normalize: true
+  n_envs: 2
+  n_timesteps: !!float 100000
+  policy: 'MlpPolicy'
+  n_steps: 1024
+  n_critic_updates: 20
+  value_fitter: 'adam'
+  value_target: 'lambda_return'
+  normalize_advantage: true
+  target_kl: 0.02
+  cg_damping: 0.2
+  critic_learning_rate: !!float 0.001
+
+# ours: sb3pg_trpo.yml's BipedalWalker-v3 entry without the line search (TRPO = NPG + Algorithm 4)
+BipedalWalker-v3:
+  gae_lambda: 0.95
+  normalize: true
+  n_envs: 2
+  n_timesteps: !!float 1e+06
+  policy: 'MlpPolicy'
+  batch_size: 128
+  n_steps: 1024
+  gamma: 0.99
+  sub_sampling_factor: 1
+  cg_max_steps: 25
+  cg_damping: 0.4
+  n_critic_updates: 20
+  value_fitter: 'adam'
+  value_target: 'lambda_return'
+  normalize_advantage: true
+  target_kl: 0.04
+  critic_learning_rate: !!float 0.001
+
+# ours: sb3pg_trpo.yml's HalfCheetah-v5 entry without the line search (TRPO = NPG + Algorithm 4)
+HalfCheetah-v5:
+  gae_lambda: 0.95
+  normalize: true
+  n_envs: 2
+  n_timesteps: !!float 1e+06
+  policy: 'MlpPolicy'
+  batch_size: 128
+  n_steps: 1024
+  gamma: 0.99
+  sub_sampling_factor: 1
+  cg_max_steps: 25
+  cg_damping: 0.6
+  n_critic_updates: 20
+  target_kl: 0.24
+  value_fitter: 'adam'
+  value_target: 'lambda_return'
+  normalize_advantage: true
+  critic_learning_rate: !!float 0.001
+
+# ours: sb3pg_trpo.yml's Hopper-v5 entry without the line search (TRPO = NPG + Algorithm 4)
+Hopper-v5:
+  gae_lambda: 0.95
+  normalize: true
+  n_envs: 2
+  n_timesteps: !!float 1e+06
+  policy: 'MlpPolicy'
+  batch_size: 128
+  n_steps: 1024
+  gamma: 0.99
+  sub_sampling_factor: 1
+  cg_max_steps: 25
+  cg_damping: 0.3
+  n_critic_updates: 20
+  value_fitter: 'adam'
+  value_target: 'lambda_return'
+  normalize_advantage: true
+  target_kl: 0.03
+  critic_learning_rate: !!float 0.001
+
+# ours: sb3pg_trpo.yml's Walker2d-v5 entry without the line search (TRPO = NPG + Algorithm 4)
+Walker2d-v5:
+  gae_lambda: 0.95
+  normalize: true
+  n_envs: 2
+  n_timesteps: !!float 1e+06
+  policy: 'MlpPolicy'
+  batch_size: 128
+  n_steps: 1024
+  gamma: 0.99
+  sub_sampling_factor: 1
+  cg_max_steps: 25
+  cg_damping: 0.6
+  n_critic_updates: 20
+  value_fitter: 'adam'
+  value_target: 'lambda_return'
+  normalize_advantage: true
+  target_kl: 0.06
+  critic_learning_rate: !!float 0.001
+
+# ours: sb3pg_trpo.yml's Ant-v5 entry without the line search (TRPO = NPG + Algorithm 4)
+Ant-v5:
+  gae_lambda: 0.95
+  normalize: true
+  n_envs: 2
+  n_timesteps: !!float 1e+06
+  policy: 'MlpPolicy'
+  batch_size: 128
+  n_steps: 1024
+  gamma: 0.99
+  sub_sampling_factor: 1
+  cg_max_steps: 25
+  cg_damping: 0.8
+  n_critic_updates: 20
+  value_fitter: 'adam'
+  value_target: 'lambda_return'
+  normalize_advantage: true
+  target_kl: 0.08
+  critic_learning_rate: !!float 0.001
+
+# ours: sb3pg_trpo.yml's Swimmer-v5 entry without the line search (TRPO = NPG + Algorithm 4)
+Swimmer-v5:
+  gae_lambda: 0.95
+  normalize: true
+  n_envs: 2
+  n_timesteps: !!float 1e+06
+  policy: 'MlpPolicy'
+  batch_size: 128
+  n_steps: 1024
+  gamma: 0.9999
+  sub_sampling_factor: 1
+  cg_max_steps: 25
+  cg_damping: 0.2
+  n_critic_updates: 20
+  value_fitter: 'adam'
+  value_target: 'lambda_return'
+  normalize_advantage: true
+  target_kl: 0.02
+  critic_learning_rate: !!float 0.001

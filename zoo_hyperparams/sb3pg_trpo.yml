@@ -1,6 +1,12 @@
 # TRPO (sb3-pg), rl-zoo format: `sb3-pg train --algo sb3pg_trpo --env ENV`.
-# Thesis entries reproduce Table 4.2 (Table 4.3 is in thesis/table4_3*.yml); entries marked
-# "ours" are not the thesis's. Value-by-value sources: docs/hyperparameters.md.
+# The classic-control thesis entries (MountainCarContinuous-v0, CartPole-v0) reproduce Table 4.2;
+# every other entry is rl-zoo's tuned sb3-contrib TRPO entry translated to ours (docs/trpo.md):
+# sb3-contrib's defaults made explicit (gae_lambda 0.95, normalised advantages, 10 line-search
+# tries), its critic (Adam minibatches on the lambda-return), and target_kl and cg_damping x d
+# for a d-dimensional Box action (its KL is the per-dimension mean, ours the true KL), so that
+# one update is sb3-contrib's. rl-zoo has no MuJoCo -v5 entries: its -v4 ones are used.
+# Table 4.2's Box2D and MuJoCo runs (10M-50M steps) are in thesis/table4_2.yml, Table 4.3's in
+# thesis/table4_3*.yml (`sb3-pg experiments`). Value-by-value sources: docs/hyperparameters.md.
 # Everywhere: Algorithm 4's line search with Table 4.1 (accept ratio 0.1, backtrack ratio 0.8,
 # 15 backtracks = 16 step sizes), the default of TRPO itself; target_kl is delta (true KL).
 
@@ -52,92 +58,225 @@ CartPole-v0:
   cg_max_steps: 10
   fisher_sample_fraction: 0.5
 
-# Table 4.2, Box2D (experiments table4.2-bipedalwalker, table4.2-lunarlander): Mlp:100-50-25:elu,
-# 16 envs x 625 = 10000 steps, delta 0.001; the thesis varies gamma in {0.98, 0.99} and lambda in
-# {0.97, 0.98, 0.99}. BipedalWalker 1000 iterations; its one solved trial used 0.98 / 0.97.
-BipedalWalker-v3:
-  n_envs: 16
-  n_timesteps: !!float 1e7
-  policy: 'MlpPolicy'
-  n_steps: 625
-  gamma: 0.98
-  gae_lambda: 0.97
-  target_kl: 0.001
-  policy_kwargs: "dict(net_arch=dict(pi=[100, 50, 25], vf=[100, 50, 25]), activation_fn=nn.ELU)"
-  # the thesis's code, where the text is silent (docs/hyperparameters.md)
-  clip_actions: false
-  bootstrap_time_limits: false
-  critic_time_feature: true
-  value_target_mixing: 0.1
-  cg_damping: !!float 1e-3
-  cg_max_steps: 10
-  fisher_sample_fraction: 0.5
-
-# LunarLander 500 iterations; its best trial (184) used gamma 0.98, lambda 0.99
-LunarLanderContinuous-v3:
-  n_envs: 16
-  n_timesteps: !!float 5e6
-  policy: 'MlpPolicy'
-  n_steps: 625
-  gamma: 0.98
-  gae_lambda: 0.99
-  target_kl: 0.001
-  policy_kwargs: "dict(net_arch=dict(pi=[100, 50, 25], vf=[100, 50, 25]), activation_fn=nn.ELU)"
-  # the thesis's code, where the text is silent (docs/hyperparameters.md)
-  clip_actions: false
-  bootstrap_time_limits: false
-  critic_time_feature: true
-  value_target_mixing: 0.1
-  cg_damping: !!float 1e-3
-  cg_max_steps: 10
-  fisher_sample_fraction: 0.5
-
-# Table 4.2, MuJoCo stand-ins for the Roboschool tasks (experiments table4.2-halfcheetah,
-# table4.2-ant): 16 envs x 625 = 10000 steps, 5000 iterations, delta 0.001. The thesis tried
-# "several architectures" without listing them: Mlp:64-64:elu and gamma 0.99, lambda 0.98 are ours.
-HalfCheetah-v5: &thesis-mujoco
-  n_envs: 16
-  n_timesteps: !!float 5e7
-  policy: 'MlpPolicy'
-  n_steps: 625
-  gamma: 0.99
+# rl-zoo 2.9.2's tuned sb3-contrib entry (CartPole-v1)
+CartPole-v1:
   gae_lambda: 0.98
-  target_kl: 0.001
-  policy_kwargs: "dict(net_arch=dict(pi=[64, 64], vf=[64, 64]), activation_fn=nn.ELU)"
-  # the thesis's code, where the text is silent (docs/hyperparameters.md)
-  clip_actions: false
-  bootstrap_time_limits: false
-  critic_time_feature: true
-  value_target_mixing: 0.1
-  cg_damping: !!float 1e-3
-  cg_max_steps: 10
-  fisher_sample_fraction: 0.5
-
-Ant-v5:
-  <<: *thesis-mujoco
-
-# ours: Table 4.2's CartPole settings on the 500-step task, and a larger trust region
-CartPole-v1: &ours-cartpole
-  n_envs: 8
-  n_timesteps: !!float 3e5
+  n_envs: 2
+  n_timesteps: !!float 100000
   policy: 'MlpPolicy'
-  n_steps: 250
+  n_steps: 512
+  batch_size: 512
+  cg_damping: !!float 0.001
   gamma: 0.99
-  gae_lambda: 0.97
+  learning_rate: !!float 0.001
+  n_critic_updates: 20
+  value_fitter: 'adam'
+  value_target: 'lambda_return'
+  normalize_advantage: true
+  line_search_max_iter: 10
   target_kl: 0.01
-  policy_kwargs: "dict(net_arch=dict(pi=[32], vf=[32]), activation_fn=nn.ELU)"
 
-# ours
+# rl-zoo 2.9.2's tuned sb3-contrib entry (Acrobot-v1)
 Acrobot-v1:
-  <<: *ours-cartpole
-
-# ours
-Pendulum-v1:
-  n_envs: 8
-  n_timesteps: !!float 1e6
-  policy: 'MlpPolicy'
-  n_steps: 256
-  gamma: 0.95
   gae_lambda: 0.95
+  normalize: true
+  n_envs: 2
+  n_timesteps: !!float 100000
+  policy: 'MlpPolicy'
+  n_steps: 1024
+  value_fitter: 'adam'
+  value_target: 'lambda_return'
+  normalize_advantage: true
+  line_search_max_iter: 10
   target_kl: 0.01
-  policy_kwargs: "dict(net_arch=dict(pi=[64, 64], vf=[64, 64]), activation_fn=nn.Tanh)"
+
+# rl-zoo 2.9.2's tuned sb3-contrib entry (MountainCar-v0)
+MountainCar-v0:
+  gae_lambda: 0.95
+  normalize: true
+  n_envs: 2
+  n_timesteps: !!float 100000
+  policy: 'MlpPolicy'
+  n_steps: 1024
+  n_critic_updates: 20
+  value_fitter: 'adam'
+  value_target: 'lambda_return'
+  normalize_advantage: true
+  line_search_max_iter: 10
+  target_kl: 0.01
+
+# rl-zoo 2.9.2's tuned sb3-contrib entry (Pendulum-v1)
+Pendulum-v1:
+  gae_lambda: 0.95
+  n_envs: 2
+  n_timesteps: !!float 100000
+  policy: 'MlpPolicy'
+  n_steps: 1024
+  gamma: 0.9
+  n_critic_updates: 15
+  use_sde: true
+  sde_sample_freq: 4
+  value_fitter: 'adam'
+  value_target: 'lambda_return'
+  normalize_advantage: true
+  line_search_max_iter: 10
+  target_kl: 0.01
+
+# rl-zoo 2.9.2's tuned sb3-contrib entry (LunarLander-v3)
+LunarLander-v3:
+  gae_lambda: 0.98
+  n_envs: 2
+  n_timesteps: !!float 200000
+  policy: 'MlpPolicy'
+  n_steps: 512
+  cg_damping: 0.01
+  gamma: 0.99
+  learning_rate: !!float 0.001
+  n_critic_updates: 15
+  value_fitter: 'adam'
+  value_target: 'lambda_return'
+  normalize_advantage: true
+  line_search_max_iter: 10
+  target_kl: 0.01
+
+# rl-zoo 2.9.2's tuned sb3-contrib entry (LunarLanderContinuous-v3), 2-d action: target_kl and cg_damping x 2
+LunarLanderContinuous-v3:
+  gae_lambda: 0.95
+  normalize: true
+  n_envs: 2
+  n_timesteps: !!float 100000
+  policy: 'MlpPolicy'
+  n_steps: 1024
+  n_critic_updates: 20
+  value_fitter: 'adam'
+  value_target: 'lambda_return'
+  normalize_advantage: true
+  line_search_max_iter: 10
+  target_kl: 0.02
+  cg_damping: 0.2
+
+# rl-zoo 2.9.2's tuned sb3-contrib entry (BipedalWalker-v3), 4-d action: target_kl and cg_damping x 4
+BipedalWalker-v3:
+  gae_lambda: 0.95
+  normalize: true
+  n_envs: 2
+  n_timesteps: !!float 1e+06
+  policy: 'MlpPolicy'
+  batch_size: 128
+  n_steps: 1024
+  gamma: 0.99
+  sub_sampling_factor: 1
+  cg_max_steps: 25
+  cg_damping: 0.4
+  n_critic_updates: 20
+  learning_rate: !!float 0.001
+  value_fitter: 'adam'
+  value_target: 'lambda_return'
+  normalize_advantage: true
+  line_search_max_iter: 10
+  target_kl: 0.04
+
+# rl-zoo 2.9.2's tuned sb3-contrib entry (HalfCheetah-v4), 6-d action: target_kl and cg_damping x 6
+HalfCheetah-v5:
+  gae_lambda: 0.95
+  normalize: true
+  n_envs: 2
+  n_timesteps: !!float 1e+06
+  policy: 'MlpPolicy'
+  batch_size: 128
+  n_steps: 1024
+  gamma: 0.99
+  sub_sampling_factor: 1
+  cg_max_steps: 25
+  cg_damping: 0.6
+  n_critic_updates: 20
+  learning_rate: !!float 0.001
+  target_kl: 0.24
+  value_fitter: 'adam'
+  value_target: 'lambda_return'
+  normalize_advantage: true
+  line_search_max_iter: 10
+
+# rl-zoo 2.9.2's tuned sb3-contrib entry (Hopper-v4), 3-d action: target_kl and cg_damping x 3
+Hopper-v5:
+  gae_lambda: 0.95
+  normalize: true
+  n_envs: 2
+  n_timesteps: !!float 1e+06
+  policy: 'MlpPolicy'
+  batch_size: 128
+  n_steps: 1024
+  gamma: 0.99
+  sub_sampling_factor: 1
+  cg_max_steps: 25
+  cg_damping: 0.3
+  n_critic_updates: 20
+  learning_rate: !!float 0.001
+  value_fitter: 'adam'
+  value_target: 'lambda_return'
+  normalize_advantage: true
+  line_search_max_iter: 10
+  target_kl: 0.03
+
+# rl-zoo 2.9.2's tuned sb3-contrib entry (Walker2d-v4), 6-d action: target_kl and cg_damping x 6
+Walker2d-v5:
+  gae_lambda: 0.95
+  normalize: true
+  n_envs: 2
+  n_timesteps: !!float 1e+06
+  policy: 'MlpPolicy'
+  batch_size: 128
+  n_steps: 1024
+  gamma: 0.99
+  sub_sampling_factor: 1
+  cg_max_steps: 25
+  cg_damping: 0.6
+  n_critic_updates: 20
+  learning_rate: !!float 0.001
+  value_fitter: 'adam'
+  value_target: 'lambda_return'
+  normalize_advantage: true
+  line_search_max_iter: 10
+  target_kl: 0.06
+
+# rl-zoo 2.9.2's tuned sb3-contrib entry (Ant-v4), 8-d action: target_kl and cg_damping x 8
+Ant-v5:
+  gae_lambda: 0.95
+  normalize: true
+  n_envs: 2
+  n_timesteps: !!float 1e+06
+  policy: 'MlpPolicy'
+  batch_size: 128
+  n_steps: 1024
+  gamma: 0.99
+  sub_sampling_factor: 1
+  cg_max_steps: 25
+  cg_damping: 0.8
+  n_critic_updates: 20
+  learning_rate: !!float 0.001
+  value_fitter: 'adam'
+  value_target: 'lambda_return'
+  normalize_advantage: true
+  line_search_max_iter: 10
+  target_kl: 0.08
+
+# rl-zoo 2.9.2's tuned sb3-contrib entry (Swimmer-v4), 2-d action: target_kl and cg_damping x 2
+Swimmer-v5:
+  gae_lambda: 0.95
+  normalize: true
+  n_envs: 2
+  n_timesteps: !!float 1e+06
+  policy: 'MlpPolicy'
+  batch_size: 128
+  n_steps: 1024
+  gamma: 0.9999
+  sub_sampling_factor: 1
+  cg_max_steps: 25
+  cg_damping: 0.2
+  n_critic_updates: 20
+  learning_rate: !!float 0.001
+  value_fitter: 'adam'
+  value_target: 'lambda_return'
+  normalize_advantage: true
+  line_search_max_iter: 10
+  target_kl: 0.02

@@ -81,3 +81,135 @@ Pendulum-v1:
   learning_rate: 0.001
   normalize_advantage: true
   policy_kwargs: "dict(net_arch=dict(pi=[64, 64], vf=[64, 64]), activation_fn=nn.Tanh)"
+
+# ours: sb3pg_trpo.yml's LunarLander-v3 batch and critic; one Adam step (lr 1e-3) per batch on the policy
+LunarLander-v3:
+  gae_lambda: 0.98
+  n_envs: 2
+  n_timesteps: !!float 200000
+  policy: 'MlpPolicy'
+  n_steps: 512
+  gamma: 0.99
+  n_critic_updates: 15
+  value_fitter: 'adam'
+  value_target: 'lambda_return'
+  normalize_advantage: true
+  learning_rate: !!float 0.001
+  critic_learning_rate: !!float 0.001
+
+# ours: sb3pg_trpo.yml's LunarLanderContinuous-v3 batch and critic; one Adam step (lr 1e-3) per batch on the policy
+LunarLanderContinuous-v3:
+  gae_lambda: 0.95
+  normalize: true
+  n_envs: 2
+  n_timesteps: !!float 100000
+  policy: 'MlpPolicy'
+  n_steps: 1024
+  n_critic_updates: 20
+  value_fitter: 'adam'
+  value_target: 'lambda_return'
+  normalize_advantage: true
+  learning_rate: !!float 0.001
+  critic_learning_rate: !!float 0.001
+
+# ours: sb3pg_trpo.yml's BipedalWalker-v3 batch and critic; one Adam step (lr 1e-3) per batch on the policy
+BipedalWalker-v3:
+  gae_lambda: 0.95
+  normalize: true
+  n_envs: 2
+  n_timesteps: !!float 1e+06
+  policy: 'MlpPolicy'
+  batch_size: 128
+  n_steps: 1024
+  gamma: 0.99
+  n_critic_updates: 20
+  value_fitter: 'adam'
+  value_target: 'lambda_return'
+  normalize_advantage: true
+  learning_rate: !!float 0.001
+  critic_learning_rate: !!float 0.001
+
+# ours: sb3pg_trpo.yml's HalfCheetah-v5 batch and critic; one Adam step (lr 1e-3) per batch on the policy
+HalfCheetah-v5:
+  gae_lambda: 0.95
+  normalize: true
+  n_envs: 2
+  n_timesteps: !!float 1e+06
+  policy: 'MlpPolicy'
+  batch_size: 128
+  n_steps: 1024
+  gamma: 0.99
+  n_critic_updates: 20
+  value_fitter: 'adam'
+  value_target: 'lambda_return'
+  normalize_advantage: true
+  learning_rate: !!float 0.001
+  critic_learning_rate: !!float 0.001
+
+# ours: sb3pg_trpo.yml's Hopper-v5 batch and critic; one Adam step (lr 1e-3) per batch on the policy
+Hopper-v5:
+  gae_lambda: 0.95
+  normalize: true
+  n_envs: 2
+  n_timesteps: !!float 1e+06
+  policy: 'MlpPolicy'
+  batch_size: 128
+  n_steps: 1024
+  gamma: 0.99
+  n_critic_updates: 20
+  value_fitter: 'adam'
+  value_target: 'lambda_return'
+  normalize_advantage: true
+  learning_rate: !!float 0.001
+  critic_learning_rate: !!float 0.001
+
+# ours: sb3pg_trpo.yml's Walker2d-v5 batch and critic; one Adam step (lr 1e-3) per batch on the policy
+Walker2d-v5:
+  gae_lambda: 0.95
+  normalize: true
+  n_envs: 2
+  n_timesteps: !!float 1e+06
+  policy: 'MlpPolicy'
+  batch_size: 128
+  n_steps: 1024
+  gamma: 0.99
+  n_critic_updates: 20
+  value_fitter: 'adam'
+  value_target: 'lambda_return'
+  normalize_advantage: true
+  learning_rate: !!float 0.001
+  critic_learning_rate: !!float 0.001
+
+# ours: sb3pg_trpo.yml's Ant-v5 batch and critic; one Adam step (lr 1e-3) per batch on the policy
+Ant-v5:
+  gae_lambda: 0.95
+  normalize: true
+  n_envs: 2
+  n_timesteps: !!float 1e+06
+  policy: 'MlpPolicy'
+  batch_size: 128
+  n_steps: 1024
+  gamma: 0.99
+  n_critic_updates: 20
+  value_fitter: 'adam'
+  value_target: 'lambda_return'
+  normalize_advantage: true
+  learning_rate: !!float 0.001
+  critic_learning_rate: !!float 0.001
+
+# ours: sb3pg_trpo.yml's Swimmer-v5 batch and critic; one Adam step (lr 1e-3) per batch on the policy
+Swimmer-v5:
+  gae_lambda: 0.95
+  normalize: true
+  n_envs: 2
+  n_timesteps: !!float 1e+06
+  policy: 'MlpPolicy'
+  batch_size: 128
+  n_steps: 1024
+  gamma: 0.9999
+  n_critic_updates: 20
+  value_fitter: 'adam'
+  value_target: 'lambda_return'
+  normalize_advantage: true
+  learning_rate: !!float 0.001
+  critic_learning_rate: !!float 0.001
