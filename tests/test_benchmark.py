@@ -46,6 +46,8 @@ def test_summary_numbers(tmp_path):
     table = (tmp_path / "summary.md").read_text()
     assert "| a | CartPole-v0 | 3 | 140.0 +- 55.1 | 190 200 30 | 2/3 (> 195) | 250 |" in table
     assert "| b | Pendulum-v1 | 1 | -500.0 +- nan |" in table and "n/a" in table
+    # The iteration at which each seed first passed the threshold (1-based), "-" for never
+    assert rows["a"]["iterations_to_solve"] == "2 3 -" and "| 2 3 - |" in table
     assert (tmp_path / "summary.csv").read_text().startswith("label,env,seeds,final_return_mean")
 
 

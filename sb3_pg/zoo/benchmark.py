@@ -236,12 +236,13 @@ def summarize(out: Path, runs: dict[tuple[str, str], list[dict]]) -> list[dict]:
     rows: list[dict[str, Any]] = []
     for (label, env), results in runs.items():
         threshold = solved_threshold(env)
-        finals, reached = [], []
+        finals, reached, reached_iteration = [], [], []
         for result in results:
             average_return = series(result["progress"], "rollout/ep_rew_mean")
             finals.append(average_return[-1])
             above = np.flatnonzero(average_return > threshold) if threshold is not None else np.array([], dtype=int)
             reached.append(series(result["progress"], "time/total_timesteps")[above[0]] if len(above) else math.nan)
+            reached_iteration.append(int(above[0]) + 1 if len(above) else None)
         final_mean, final_se = _mean_se(np.array(finals))
         evaluations = np.array([r["evaluation"]["mean_return"] if "evaluation" in r else math.nan for r in results])
         eval_mean, eval_se = _mean_se(evaluations)
@@ -258,6 +259,7 @@ def summarize(out: Path, runs: dict[tuple[str, str], list[dict]]) -> list[dict]:
             per_seed=" ".join(f"{v:.0f}" for v in finals), mean_kl=kl,
             eval_return_mean=eval_mean, eval_return_se=eval_se, eval_seeds=int(np.sum(~np.isnan(evaluations))),
             eval_per_seed=" ".join(f"{v:.0f}" for v in evaluations if not math.isnan(v)),
+            iterations_to_solve=" ".join("-" if i is None else str(i) for i in reached_iteration),
         ))
     with open(out / "summary.csv", "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=list(rows[0]) if rows else ["label"])
@@ -268,9 +270,9 @@ def summarize(out: Path, runs: dict[tuple[str, str], list[dict]]) -> list[dict]:
     eval_header = " deterministic evaluation (mean +- s.e.) | evaluation per seed |" if evaluated else ""
     lines = [f"# Benchmark summary: {out.name}", "",
              "| configuration | env | seeds | final AverageReturn (mean +- s.e.) | per seed | solved (threshold) "
-             "| timesteps to solve (mean of solved) | timesteps | wall time per run (s) | FPS | mean KL per update |"
-             + eval_header,
-             "|---|---|---|---|---|---|---|---|---|---|---|" + ("---|---|" if evaluated else "")]
+             "| timesteps to solve (mean of solved) | timesteps | wall time per run (s) | FPS | mean KL per update "
+             "| iterations to solve, per seed |" + eval_header,
+             "|---|---|---|---|---|---|---|---|---|---|---|---|" + ("---|---|" if evaluated else "")]
     for r in rows:
         solved_text = (f"{round(r['solved_fraction'] * r['seeds'])}/{r['seeds']} (> {r['threshold']:g})"
                        if r["threshold"] is not None else "n/a")
@@ -278,7 +280,7 @@ def summarize(out: Path, runs: dict[tuple[str, str], list[dict]]) -> list[dict]:
         lines.append(f"| {r['label']} | {r['env']} | {r['seeds']} | {r['final_return_mean']:.1f} +- {r['final_return_se']:.1f} "
                      f"| {r['per_seed']} | {solved_text} | {to_solve} | {r['timesteps']} | {r['wall_time_s']:.0f} "
                      f"| {r['fps']:.0f} "
-                     f"| {r['mean_kl']:.2g} |"
+                     f"| {r['mean_kl']:.2g} | {r['iterations_to_solve']} |"
                      + (f" {r['eval_return_mean']:.1f} +- {r['eval_return_se']:.1f} ({r['eval_seeds']}) | {r['eval_per_seed']} |"
                         if evaluated else ""))
     (out / "summary.md").write_text("\n".join(lines) + "\n")
