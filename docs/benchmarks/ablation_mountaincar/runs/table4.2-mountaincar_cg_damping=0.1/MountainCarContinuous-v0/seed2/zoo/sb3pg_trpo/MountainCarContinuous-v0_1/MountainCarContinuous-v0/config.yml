@@ -1,0 +1,34 @@
+!!python/object/apply:collections.OrderedDict
+- - - batch_episodes
+    - 20
+  - - bootstrap_time_limits
+    - false
+  - - callback
+    - - sb3_pg.common.callbacks.StopTrainingOnIterations:
+          max_iterations: 100
+  - - cg_damping
+    - 0.1
+  - - cg_max_steps
+    - 10
+  - - clip_actions
+    - false
+  - - critic_time_feature
+    - true
+  - - fisher_sample_fraction
+    - 0.5
+  - - gae_lambda
+    - 1.0
+  - - gamma
+    - 1.0
+  - - n_envs
+    - 10
+  - - n_timesteps
+    - 3000000.0
+  - - policy
+    - MlpPolicy
+  - - policy_kwargs
+    - dict(net_arch=dict(pi=[], vf=[20]), activation_fn=nn.Tanh)
+  - - target_kl
+    - 0.001
+  - - value_target_mixing
+    - 0.1
