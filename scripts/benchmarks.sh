@@ -65,6 +65,19 @@ for env in CartPole-v1 Pendulum-v1 LunarLanderContinuous-v3 HalfCheetah-v5; do
 done
 sb3-pg benchmark --out $B/trpo_vs_contrib --n-jobs $JOBS --seeds 0 1 2 3 4 -n 100000 --x-axis timesteps --runs "${RUNS[@]}"
 
+# MuJoCo at 1M steps (issue 11): sb3-contrib's TRPO with rl-zoo's tuned settings and ours with its
+# default entry (the same settings, translated), 5 seeds; our NPG and VanillaPG (default entries)
+# on HalfCheetah and Hopper, 3 seeds; a deterministic evaluation of every final policy. About 45
+# runs of 10-18 minutes: resumable, split over sessions. The last command summarises them all.
+MUJOCO=()
+for env in HalfCheetah-v5 Hopper-v5 Walker2d-v5 Ant-v5; do
+  MUJOCO+=(trpo:$env@$Z/trpo.yml sb3pg_trpo:$env)
+done
+sb3-pg benchmark --out $B/mujoco --n-jobs $JOBS --seeds 0 1 2 3 4 --x-axis timesteps --eval-episodes 10 --runs "${MUJOCO[@]}"
+OTHERS=(sb3pg_npg:HalfCheetah-v5 sb3pg_npg:Hopper-v5 sb3pg_vpg:HalfCheetah-v5 sb3pg_vpg:Hopper-v5)
+sb3-pg benchmark --out $B/mujoco --n-jobs $JOBS --seeds 0 1 2 --x-axis timesteps --eval-episodes 10 --runs "${OTHERS[@]}"
+sb3-pg benchmark --out $B/mujoco --summarize-only --seeds 0 1 2 3 4 --x-axis timesteps --runs "${MUJOCO[@]}" "${OTHERS[@]}"
+
 # Thesis Tables 4.2 and 4.3: TRPO on LunarLanderContinuous, 500 iterations of 10000 steps:
 # Mlp:100-50-25:elu with delta 0.001 (gamma 0.98, lambda 0.99) vs Mlp:32:elu with delta 0.01; 2 seeds
 sb3-pg benchmark --out $B/lunarlander --n-jobs $JOBS --seeds 0 1 --per-seed --runs table4.3-lunarlander table4.2-lunarlander
