@@ -1,0 +1,23 @@
+!!python/object/apply:collections.OrderedDict
+- - - bootstrap_time_limits
+    - false
+  - - critic_time_feature
+    - true
+  - - gae_lambda
+    - 1.0
+  - - gamma
+    - 0.98
+  - - learning_rate
+    - 0.01
+  - - n_envs
+    - 8
+  - - n_steps
+    - 250
+  - - n_timesteps
+    - 200000
+  - - policy
+    - MlpPolicy
+  - - policy_kwargs
+    - dict(net_arch=dict(pi=[64, 64], vf=[64, 64]), activation_fn=nn.ELU)
+  - - value_target_mixing
+    - 0.1

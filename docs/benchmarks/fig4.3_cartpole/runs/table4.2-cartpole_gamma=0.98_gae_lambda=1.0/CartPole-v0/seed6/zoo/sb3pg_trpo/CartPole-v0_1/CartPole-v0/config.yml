@@ -1,0 +1,29 @@
+!!python/object/apply:collections.OrderedDict
+- - - bootstrap_time_limits
+    - false
+  - - cg_damping
+    - 0.001
+  - - cg_max_steps
+    - 10
+  - - critic_time_feature
+    - true
+  - - fisher_sample_fraction
+    - 0.5
+  - - gae_lambda
+    - 1.0
+  - - gamma
+    - 0.98
+  - - n_envs
+    - 8
+  - - n_steps
+    - 250
+  - - n_timesteps
+    - 200000
+  - - policy
+    - MlpPolicy
+  - - policy_kwargs
+    - dict(net_arch=dict(pi=[32], vf=[32]), activation_fn=nn.ELU)
+  - - target_kl
+    - 0.001
+  - - value_target_mixing
+    - 0.1
