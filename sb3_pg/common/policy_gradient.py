@@ -338,6 +338,15 @@ class PolicyGradientBase(OnPolicyAlgorithm):
             )
         return int(limits.pop())  # type: ignore[arg-type]
 
+    def _rollout_time_limit(self, env: VecEnv) -> int | None:
+        """:return: ``T`` for this rollout's time features, ``None`` without ``critic_time_feature``"""
+        return self._time_limit(env) if self.critic_time_feature else None
+
+    @staticmethod
+    def _episode_time(episode_steps: np.ndarray, time_limit: int | None) -> np.ndarray | None:
+        """:return: the critic's time feature ``t / T`` at these steps within their episodes; ``None`` without it"""
+        return None if time_limit is None else episode_steps / time_limit
+
     def _start_episode_clocks(self, n_envs: int) -> None:
         """Each env's step within its episode: 0 where an episode starts (after a reset, or a done)."""
         episode_steps: np.ndarray | None = getattr(self, "_episode_steps", None)
@@ -380,7 +389,7 @@ class PolicyGradientBase(OnPolicyAlgorithm):
         # (buffer row, env index, terminal observation, its step in the episode) of each episode cut by a time limit
         timeouts: list[tuple[int, int, Any, int]] = []
         self._start_episode_clocks(env.num_envs)
-        time_limit = self._time_limit(env) if self.critic_time_feature else 1
+        time_limit = self._rollout_time_limit(env)
         while n_steps < n_rollout_steps:
             if self.use_sde and self.sde_sample_freq > 0 and n_steps % self.sde_sample_freq == 0:
                 self.policy.reset_noise(env.num_envs)
@@ -401,8 +410,8 @@ class PolicyGradientBase(OnPolicyAlgorithm):
                     terminal_obs = infos[idx]["terminal_observation"]
                     terminal_value = None  # computed in batch with the others, after the last step
                     timeouts.append((rollout_buffer.pos, idx, terminal_obs, int(self._episode_steps[idx]) + 1))
-            if self.critic_time_feature:
-                rollout_buffer.time_features[rollout_buffer.pos] = self._episode_steps / time_limit  # type: ignore[attr-defined]
+            if time_limit is not None:
+                rollout_buffer.time_features[rollout_buffer.pos] = self._episode_time(self._episode_steps, time_limit)  # type: ignore[attr-defined]
             add_transition(rollout_buffer, self._last_obs, actions, rewards, self._last_episode_starts)  # type: ignore[arg-type]
             self._last_obs = new_obs  # type: ignore[assignment]
             self._last_episode_starts = dones
@@ -411,11 +420,10 @@ class PolicyGradientBase(OnPolicyAlgorithm):
         fill_values_and_log_probs(self.policy, rollout_buffer, self.action_space)
         if timeouts:
             rows, envs, terminal, terminal_steps = zip(*timeouts, strict=True)
-            terminal_time = np.array(terminal_steps) / time_limit if self.critic_time_feature else None
+            terminal_time = self._episode_time(np.array(terminal_steps), time_limit)
             terminal_values = predict_values(self.policy, stack_observations(list(terminal)), self.device, terminal_time)
             rollout_buffer.rewards[list(rows), list(envs)] += self.gamma * terminal_values.cpu().numpy()
-        last_time = self._episode_steps / time_limit if self.critic_time_feature else None
-        values = predict_values(self.policy, new_obs, self.device, last_time)  # type: ignore[arg-type]
+        values = predict_values(self.policy, new_obs, self.device, self._episode_time(self._episode_steps, time_limit))  # type: ignore[arg-type]
         rollout_buffer.compute_returns_and_advantage(last_values=values, dones=dones)
         callback.update_locals(locals())
         callback.on_rollout_end()
@@ -538,15 +546,15 @@ class PolicyGradientBase(OnPolicyAlgorithm):
         buffer.episode_starts[:, 0] = previous_done[step_index, env_index]
         buffer.pos, buffer.full = n_transitions, True
         episode_steps = select(steps["episode_steps"])
-        time_limit = self._time_limit(self.env) if self.critic_time_feature else 1  # type: ignore[arg-type]
-        if self.critic_time_feature:
-            buffer.time_features[:, 0] = episode_steps / time_limit  # type: ignore[attr-defined]
+        time_limit = self._rollout_time_limit(self.env)  # type: ignore[arg-type]
+        if time_limit is not None:
+            buffer.time_features[:, 0] = self._episode_time(episode_steps, time_limit)  # type: ignore[attr-defined]
         fill_values_and_log_probs(self.policy, buffer, self.action_space)
         if terminal:
             # Time-limit truncation: bootstrap with the value of the final state (as SB3)
             row_of = {(int(t), int(e)): row for row, (e, t) in enumerate(order)}
             rows = [row_of[key] for key in terminal]
-            terminal_time = (episode_steps[rows] + 1) / time_limit if self.critic_time_feature else None
+            terminal_time = self._episode_time(episode_steps[rows] + 1, time_limit)
             terminal_values = predict_values(self.policy, stack_observations(list(terminal.values())), self.device,
                                              terminal_time)
             rewards[rows] += self.gamma * terminal_values.cpu().numpy()
