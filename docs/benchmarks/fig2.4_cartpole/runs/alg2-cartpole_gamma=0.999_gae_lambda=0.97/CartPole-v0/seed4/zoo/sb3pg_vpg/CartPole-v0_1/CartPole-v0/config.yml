@@ -1,0 +1,25 @@
+!!python/object/apply:collections.OrderedDict
+- - - bootstrap_time_limits
+    - false
+  - - critic_time_feature
+    - true
+  - - gae_lambda
+    - 0.97
+  - - gamma
+    - 0.999
+  - - learning_rate
+    - 1.0
+  - - n_envs
+    - 8
+  - - n_steps
+    - 250
+  - - n_timesteps
+    - 200000
+  - - policy
+    - MlpPolicy
+  - - policy_kwargs
+    - dict(net_arch=dict(pi=[32], vf=[32]), activation_fn=nn.ELU, optimizer_class=th.optim.SGD)
+  - - step_schedule
+    - harmonic
+  - - value_target_mixing
+    - 0.1
