@@ -32,3 +32,38 @@ def test_bad_schedule_arguments(kwargs, match):
 def test_non_numeric_learning_rate_is_a_type_error():
     with pytest.raises(TypeError, match="learning_rate"):
         StepSizeSchedule("fast")
+
+
+class RecordingSchedule:
+    """A linear schedule that keeps every progress value it was called with."""
+
+    def __init__(self, initial: float):
+        self.initial = initial
+        self.progress: list[float] = []
+
+    def __call__(self, progress_remaining: float) -> float:
+        self.progress.append(progress_remaining)
+        return self.initial * progress_remaining
+
+
+@pytest.mark.parametrize("algo", ["vpg", "trpo"])
+def test_schedules_never_see_negative_progress_when_the_last_batch_overshoots(algo):
+    # 2 batches of 64 steps for a budget of 100: SB3's remaining progress is 1 - 128/100 < 0 at
+    # the second update, where a linear schedule would give a negative learning rate
+    from sb3_pg import TRPO, VanillaPG
+
+    policy_step, critic_step = RecordingSchedule(1e-2), RecordingSchedule(1e-3)
+    if algo == "vpg":
+        model = VanillaPG("MlpPolicy", "CartPole-v1", n_steps=64, learning_rate=policy_step,
+                          value_fitter="adam", critic_learning_rate=critic_step, seed=0)
+        schedules = [policy_step, critic_step]
+    else:
+        model = TRPO("MlpPolicy", "CartPole-v1", n_steps=64, learning_rate=critic_step, value_fitter="adam", seed=0)
+        schedules = [critic_step]
+    model.learn(100)
+    assert model._n_updates == 2
+    for schedule in schedules:
+        during_training = schedule.progress[1:]  # the first call builds the optimizer (progress 1)
+        assert len(during_training) >= 2 and min(during_training) == 0.0
+        assert all(0.0 <= p <= 1.0 for p in schedule.progress)
+    assert model.critic_optimizer.param_groups[0]["lr"] == 0.0

@@ -294,6 +294,15 @@ class PolicyGradientBase(OnPolicyAlgorithm):
     #: Whether ``learning_rate`` is the policy step's ``alpha_0`` (VanillaPG, NPG); TRPO's is the critic's
     _learning_rate_sets_policy_step: ClassVar[bool] = True
 
+    @property
+    def _schedule_progress(self) -> float:
+        """
+        SB3's remaining progress, clipped at 0: the last batch overshoots ``total_timesteps``
+        when it is not a multiple of the batch, and a schedule evaluated below 0 (a linear one:
+        a negative learning rate) would step the wrong way.
+        """
+        return max(0.0, self._current_progress_remaining)
+
     def _critic_learning_rate(self) -> float | Schedule | None:
         """:return: what sets the Adam critic's learning rate (``None``: the default)"""
         return self.learning_rate if not self._learning_rate_sets_policy_step else self.critic_learning_rate
@@ -599,7 +608,7 @@ class PolicyGradientBase(OnPolicyAlgorithm):
         """
         self.policy.set_training_mode(True)
         data = next(self.rollout_buffer.get(batch_size=None))
-        step_size = self.step_size_schedule(self._n_updates, self._current_progress_remaining)
+        step_size = self.step_size_schedule(self._n_updates, self._schedule_progress)
         batch, logs = self._policy_batch(data)
 
         theta_k = flat_parameters(batch.params)
@@ -674,7 +683,7 @@ class PolicyGradientBase(OnPolicyAlgorithm):
         params = critic_parameters(self.policy)
         logs: dict[str, float] = {}
         if self.critic_lr_schedule is not None:
-            critic_lr = self.critic_lr_schedule(self._current_progress_remaining)
+            critic_lr = self.critic_lr_schedule(self._schedule_progress)
             update_learning_rate(self.critic_optimizer, critic_lr)
             logs["critic_learning_rate"] = critic_lr
         else:
