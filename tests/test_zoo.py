@@ -186,8 +186,8 @@ def test_default_entries_are_rl_zoos_tuned_sb3_contrib_entries_translated():
     thesis = {"default", "MountainCarContinuous-v0", "CartPole-v0"}
     translation = {"value_fitter": "adam", "value_target": "lambda_return", "normalize_advantage": True,
                    "line_search_max_iter": 10}
-    assert {"HalfCheetah-v5", "Hopper-v5", "Walker2d-v5", "Ant-v5", "LunarLanderContinuous-v3", "BipedalWalker-v3"} <= set(ours)
-    for env_id in set(ours) - thesis:
+    assert {"LunarLanderContinuous-v3", "BipedalWalker-v3", "Swimmer-v5"} <= set(ours)
+    for env_id in set(ours) - thesis - set(TIANSHOU_MUJOCO_ENVS):
         theirs = zoo[env_id.replace("-v5", "-v4")]
         space = gym.make(env_id).action_space
         action_dim = int(np.prod(space.shape)) if isinstance(space, gym.spaces.Box) else 1
@@ -198,6 +198,44 @@ def test_default_entries_are_rl_zoos_tuned_sb3_contrib_entries_translated():
         for key, value in expected.items():
             assert ours[env_id][key] == (pytest.approx(value) if isinstance(value, float) else value), (env_id, key)
         assert ours[env_id]["n_timesteps"] <= 1e6, env_id  # no default entry is a multi-hour run
+
+
+#: Tianshou's examples/mujoco/mujoco_{trpo,npg}.py defaults (its published MuJoCo settings)
+TIANSHOU_MUJOCO_ENVS = ("HalfCheetah-v5", "Hopper-v5", "Walker2d-v5", "Ant-v5")
+TIANSHOU = dict(num_train_envs=16, collection_step_num_env_steps=1024, gamma=0.99, gae_lambda=0.95, lr=1e-3,
+                optim_critic_iters=20, max_kl=0.01, backtrack_coeff=0.8, max_backtracks=10, damping=0.1,
+                cg_steps=10, trust_region_size=0.1, sigma_init=-0.5)
+
+
+@pytest.mark.parametrize("algo", ["sb3pg_trpo", "sb3pg_npg", "sb3pg_vpg"])
+def test_mujoco_default_entries_are_tianshous_settings_translated(algo):
+    # docs/hyperparameters.md's rule: one collect = one batch, its critic's full-batch Adam
+    # iterations = our Adam epochs over one minibatch of the whole batch, the same linearly
+    # decaying critic learning rate; TRPO's max_kl is a true KL there too
+    ours = yaml.load((hyperparams_dir() / f"{algo}.yml").read_text(), Loader=yaml.UnsafeLoader)
+    t = TIANSHOU
+    batch = t["collection_step_num_env_steps"]
+    common = dict(normalize=True, n_envs=t["num_train_envs"], n_timesteps=1e6, policy="MlpPolicy",
+                  n_steps=batch // t["num_train_envs"], gamma=t["gamma"], gae_lambda=t["gae_lambda"],
+                  normalize_advantage=True, value_fitter="adam", value_target="lambda_return",
+                  n_critic_updates=t["optim_critic_iters"], batch_size=batch,
+                  policy_kwargs=f"dict(log_std_init={t['sigma_init']})")
+    critic_lr = ("lin", t["lr"])  # rl-zoo's "lin_<rate>": linear from the rate to 0
+    expected = {
+        "sb3pg_trpo": dict(common, target_kl=t["max_kl"], cg_damping=t["damping"], cg_max_steps=t["cg_steps"],
+                           line_search_shrinking_factor=t["backtrack_coeff"], line_search_max_iter=t["max_backtracks"],
+                           learning_rate=critic_lr),
+        "sb3pg_npg": dict(common, learning_rate=t["trust_region_size"], step_schedule="constant",
+                          cg_damping=t["damping"], cg_max_steps=t["cg_steps"], critic_learning_rate=critic_lr),
+        "sb3pg_vpg": dict(common, learning_rate=t["lr"], critic_learning_rate=critic_lr),
+    }[algo]
+    assert common["n_steps"] * common["n_envs"] == batch
+    def schedules_parsed(entry):
+        return {key: ("lin", float(value[4:])) if isinstance(value, str) and value.startswith("lin_") else value
+                for key, value in entry.items()}
+
+    for env_id in TIANSHOU_MUJOCO_ENVS:
+        assert schedules_parsed(ours[env_id]) == expected, env_id
 
 
 def run_main(capsys, *args):
@@ -292,3 +330,11 @@ def test_tensorboard_subproc_envs_and_progress_bar_flags(tmp_path):
     (events,) = (tmp_path / "tb").rglob("events.out.tfevents.*")
     scalars = EventAccumulator(str(events)).Reload()
     assert len(scalars.Scalars("train/kl_divergence")) == 2 and len(scalars.Scalars("train/improvement_ratio")) == 2
+
+
+@pytest.mark.parametrize("key", ["learning_rate", "critic_learning_rate"])
+def test_lin_schedules_are_read_for_the_policy_and_the_critic_learning_rate(key):
+    from sb3_pg.zoo.experiment_manager import SB3PGExperimentManager
+
+    schedule = SB3PGExperimentManager._preprocess_schedules({key: "lin_1e-3", "n_steps": 64})[key]
+    assert [schedule(p) for p in (1.0, 0.5, 0.0)] == pytest.approx([1e-3, 5e-4, 0.0])

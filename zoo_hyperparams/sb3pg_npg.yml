@@ -138,85 +138,32 @@ BipedalWalker-v3:
   target_kl: 0.04
   critic_learning_rate: !!float 0.001
 
-# ours: sb3pg_trpo.yml's HalfCheetah-v5 entry without the line search (TRPO = NPG + Algorithm 4)
-HalfCheetah-v5:
-  gae_lambda: 0.95
+# Tianshou's MuJoCo NPG settings (examples/mujoco/mujoco_npg.py), translated: sb3pg_trpo.yml's
+# MuJoCo entry without the line search and with Tianshou's fixed natural step, theta += 0.1 F^-1 g
+# (its trust_region_size; no KL normalisation), damping 0.1, 10 CG steps
+HalfCheetah-v5: &tianshou-npg
   normalize: true
-  n_envs: 2
-  n_timesteps: !!float 1e+06
+  n_envs: 16
+  n_timesteps: !!float 1e6
   policy: 'MlpPolicy'
-  batch_size: 128
-  n_steps: 1024
+  n_steps: 64
   gamma: 0.99
-  sub_sampling_factor: 1
-  cg_max_steps: 25
-  cg_damping: 0.6
-  n_critic_updates: 20
-  target_kl: 0.24
+  gae_lambda: 0.95
+  normalize_advantage: true
+  learning_rate: 0.1
+  step_schedule: 'constant'
+  cg_damping: 0.1
+  cg_max_steps: 10
   value_fitter: 'adam'
   value_target: 'lambda_return'
-  normalize_advantage: true
-  critic_learning_rate: !!float 0.001
+  critic_learning_rate: lin_1e-3
+  n_critic_updates: 20
+  batch_size: 1024
+  policy_kwargs: "dict(log_std_init=-0.5)"
 
-# ours: sb3pg_trpo.yml's Hopper-v5 entry without the line search (TRPO = NPG + Algorithm 4)
-Hopper-v5:
-  gae_lambda: 0.95
-  normalize: true
-  n_envs: 2
-  n_timesteps: !!float 1e+06
-  policy: 'MlpPolicy'
-  batch_size: 128
-  n_steps: 1024
-  gamma: 0.99
-  sub_sampling_factor: 1
-  cg_max_steps: 25
-  cg_damping: 0.3
-  n_critic_updates: 20
-  value_fitter: 'adam'
-  value_target: 'lambda_return'
-  normalize_advantage: true
-  target_kl: 0.03
-  critic_learning_rate: !!float 0.001
-
-# ours: sb3pg_trpo.yml's Walker2d-v5 entry without the line search (TRPO = NPG + Algorithm 4)
-Walker2d-v5:
-  gae_lambda: 0.95
-  normalize: true
-  n_envs: 2
-  n_timesteps: !!float 1e+06
-  policy: 'MlpPolicy'
-  batch_size: 128
-  n_steps: 1024
-  gamma: 0.99
-  sub_sampling_factor: 1
-  cg_max_steps: 25
-  cg_damping: 0.6
-  n_critic_updates: 20
-  value_fitter: 'adam'
-  value_target: 'lambda_return'
-  normalize_advantage: true
-  target_kl: 0.06
-  critic_learning_rate: !!float 0.001
-
-# ours: sb3pg_trpo.yml's Ant-v5 entry without the line search (TRPO = NPG + Algorithm 4)
-Ant-v5:
-  gae_lambda: 0.95
-  normalize: true
-  n_envs: 2
-  n_timesteps: !!float 1e+06
-  policy: 'MlpPolicy'
-  batch_size: 128
-  n_steps: 1024
-  gamma: 0.99
-  sub_sampling_factor: 1
-  cg_max_steps: 25
-  cg_damping: 0.8
-  n_critic_updates: 20
-  value_fitter: 'adam'
-  value_target: 'lambda_return'
-  normalize_advantage: true
-  target_kl: 0.08
-  critic_learning_rate: !!float 0.001
+Hopper-v5: *tianshou-npg
+Walker2d-v5: *tianshou-npg
+Ant-v5: *tianshou-npg
 
 # ours: sb3pg_trpo.yml's Swimmer-v5 entry without the line search (TRPO = NPG + Algorithm 4)
 Swimmer-v5:

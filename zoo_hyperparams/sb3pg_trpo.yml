@@ -176,89 +176,39 @@ BipedalWalker-v3:
   line_search_max_iter: 10
   target_kl: 0.04
 
-# rl-zoo 2.9.2's tuned sb3-contrib entry (HalfCheetah-v4), 6-d action: target_kl and cg_damping x 6
-HalfCheetah-v5:
-  gae_lambda: 0.95
+# Tianshou's MuJoCo TRPO settings (examples/mujoco/mujoco_trpo.py, behind its published 1M-step
+# results), translated (docs/hyperparameters.md): its 16 envs x 1024-step collect (64 steps per
+# env), max_kl 0.01 (a true KL, as ours), its damping 0.1 and 10 CG steps, 10 step sizes shrunk by
+# 0.8; its critic: 20 full-batch Adam steps on the lambda-return, learning rate 1e-3 decaying
+# linearly; GAE 0.95, normalised advantages, running normalisation of observations and returns
+# (ours: VecNormalize), log-std starting at -0.5. SB3's MlpPolicy is already its 64-64 tanh
+# networks with orthogonal initialisation. rl-zoo's tuned sb3-contrib entries, translated, are
+# zoo_hyperparams/benchmark/sb3pg_trpo.yml (lower here: docs/benchmarks.md, MuJoCo).
+HalfCheetah-v5: &tianshou-trpo
   normalize: true
-  n_envs: 2
-  n_timesteps: !!float 1e+06
+  n_envs: 16
+  n_timesteps: !!float 1e6
   policy: 'MlpPolicy'
-  batch_size: 128
-  n_steps: 1024
+  n_steps: 64
   gamma: 0.99
-  sub_sampling_factor: 1
-  cg_max_steps: 25
-  cg_damping: 0.6
-  n_critic_updates: 20
-  learning_rate: !!float 0.001
-  target_kl: 0.24
+  gae_lambda: 0.95
+  normalize_advantage: true
+  target_kl: 0.01
+  cg_damping: 0.1
+  cg_max_steps: 10
+  line_search_shrinking_factor: 0.8
+  line_search_max_iter: 10
   value_fitter: 'adam'
   value_target: 'lambda_return'
-  normalize_advantage: true
-  line_search_max_iter: 10
+  learning_rate: lin_1e-3
+  n_critic_updates: 20
+  batch_size: 1024
+  policy_kwargs: "dict(log_std_init=-0.5)"
 
-# rl-zoo 2.9.2's tuned sb3-contrib entry (Hopper-v4), 3-d action: target_kl and cg_damping x 3
-Hopper-v5:
-  gae_lambda: 0.95
-  normalize: true
-  n_envs: 2
-  n_timesteps: !!float 1e+06
-  policy: 'MlpPolicy'
-  batch_size: 128
-  n_steps: 1024
-  gamma: 0.99
-  sub_sampling_factor: 1
-  cg_max_steps: 25
-  cg_damping: 0.3
-  n_critic_updates: 20
-  learning_rate: !!float 0.001
-  value_fitter: 'adam'
-  value_target: 'lambda_return'
-  normalize_advantage: true
-  line_search_max_iter: 10
-  target_kl: 0.03
-
-# rl-zoo 2.9.2's tuned sb3-contrib entry (Walker2d-v4), 6-d action: target_kl and cg_damping x 6
-Walker2d-v5:
-  gae_lambda: 0.95
-  normalize: true
-  n_envs: 2
-  n_timesteps: !!float 1e+06
-  policy: 'MlpPolicy'
-  batch_size: 128
-  n_steps: 1024
-  gamma: 0.99
-  sub_sampling_factor: 1
-  cg_max_steps: 25
-  cg_damping: 0.6
-  n_critic_updates: 20
-  learning_rate: !!float 0.001
-  value_fitter: 'adam'
-  value_target: 'lambda_return'
-  normalize_advantage: true
-  line_search_max_iter: 10
-  target_kl: 0.06
-
-# rl-zoo 2.9.2's tuned sb3-contrib entry (Ant-v4), 8-d action: target_kl and cg_damping x 8
-Ant-v5:
-  gae_lambda: 0.95
-  normalize: true
-  n_envs: 2
-  n_timesteps: !!float 1e+06
-  policy: 'MlpPolicy'
-  batch_size: 128
-  n_steps: 1024
-  gamma: 0.99
-  sub_sampling_factor: 1
-  cg_max_steps: 25
-  cg_damping: 0.8
-  n_critic_updates: 20
-  learning_rate: !!float 0.001
-  value_fitter: 'adam'
-  value_target: 'lambda_return'
-  normalize_advantage: true
-  line_search_max_iter: 10
-  target_kl: 0.08
+# The same (Tianshou uses one setting for every MuJoCo task)
+Hopper-v5: *tianshou-trpo
+Walker2d-v5: *tianshou-trpo
+Ant-v5: *tianshou-trpo
 
 # rl-zoo 2.9.2's tuned sb3-contrib entry (Swimmer-v4), 2-d action: target_kl and cg_damping x 2
 Swimmer-v5:

@@ -129,73 +129,28 @@ BipedalWalker-v3:
   learning_rate: !!float 0.001
   critic_learning_rate: !!float 0.001
 
-# ours: sb3pg_trpo.yml's HalfCheetah-v5 batch and critic; one Adam step (lr 1e-3) per batch on the policy
-HalfCheetah-v5:
-  gae_lambda: 0.95
+# ours: sb3pg_trpo.yml's MuJoCo batch, normalisation and critic (Tianshou's); one Adam step per
+# batch on the policy, learning rate 1e-3 (Tianshou's MuJoCo REINFORCE uses the same optimiser and rate)
+HalfCheetah-v5: &mujoco-vpg
   normalize: true
-  n_envs: 2
-  n_timesteps: !!float 1e+06
+  n_envs: 16
+  n_timesteps: !!float 1e6
   policy: 'MlpPolicy'
-  batch_size: 128
-  n_steps: 1024
+  n_steps: 64
   gamma: 0.99
-  n_critic_updates: 20
+  gae_lambda: 0.95
+  normalize_advantage: true
+  learning_rate: !!float 1e-3
   value_fitter: 'adam'
   value_target: 'lambda_return'
-  normalize_advantage: true
-  learning_rate: !!float 0.001
-  critic_learning_rate: !!float 0.001
+  critic_learning_rate: lin_1e-3
+  n_critic_updates: 20
+  batch_size: 1024
+  policy_kwargs: "dict(log_std_init=-0.5)"
 
-# ours: sb3pg_trpo.yml's Hopper-v5 batch and critic; one Adam step (lr 1e-3) per batch on the policy
-Hopper-v5:
-  gae_lambda: 0.95
-  normalize: true
-  n_envs: 2
-  n_timesteps: !!float 1e+06
-  policy: 'MlpPolicy'
-  batch_size: 128
-  n_steps: 1024
-  gamma: 0.99
-  n_critic_updates: 20
-  value_fitter: 'adam'
-  value_target: 'lambda_return'
-  normalize_advantage: true
-  learning_rate: !!float 0.001
-  critic_learning_rate: !!float 0.001
-
-# ours: sb3pg_trpo.yml's Walker2d-v5 batch and critic; one Adam step (lr 1e-3) per batch on the policy
-Walker2d-v5:
-  gae_lambda: 0.95
-  normalize: true
-  n_envs: 2
-  n_timesteps: !!float 1e+06
-  policy: 'MlpPolicy'
-  batch_size: 128
-  n_steps: 1024
-  gamma: 0.99
-  n_critic_updates: 20
-  value_fitter: 'adam'
-  value_target: 'lambda_return'
-  normalize_advantage: true
-  learning_rate: !!float 0.001
-  critic_learning_rate: !!float 0.001
-
-# ours: sb3pg_trpo.yml's Ant-v5 batch and critic; one Adam step (lr 1e-3) per batch on the policy
-Ant-v5:
-  gae_lambda: 0.95
-  normalize: true
-  n_envs: 2
-  n_timesteps: !!float 1e+06
-  policy: 'MlpPolicy'
-  batch_size: 128
-  n_steps: 1024
-  gamma: 0.99
-  n_critic_updates: 20
-  value_fitter: 'adam'
-  value_target: 'lambda_return'
-  normalize_advantage: true
-  learning_rate: !!float 0.001
-  critic_learning_rate: !!float 0.001
+Hopper-v5: *mujoco-vpg
+Walker2d-v5: *mujoco-vpg
+Ant-v5: *mujoco-vpg
 
 # ours: sb3pg_trpo.yml's Swimmer-v5 batch and critic; one Adam step (lr 1e-3) per batch on the policy
 Swimmer-v5:

@@ -55,6 +55,16 @@ class SB3PGExperimentManager(ExperimentManager):
             model.set_logger(Logger(self.save_path, formats))
         super().learn(model)
 
+    @staticmethod
+    def _preprocess_schedules(hyperparams: dict[str, Any]) -> dict[str, Any]:
+        # rl-zoo turns "lin_<rate>" into a schedule for learning_rate only; the critic's rate of
+        # VanillaPG and NPG (critic_learning_rate) is one too
+        hyperparams = ExperimentManager._preprocess_schedules(hyperparams)
+        if isinstance(hyperparams.get("critic_learning_rate"), str):
+            as_learning_rate = ExperimentManager._preprocess_schedules({"learning_rate": hyperparams["critic_learning_rate"]})
+            hyperparams["critic_learning_rate"] = as_learning_rate["learning_rate"]
+        return hyperparams
+
     def read_hyperparameters(self) -> tuple[dict[str, Any], dict[str, Any]]:
         try:
             hyperparams, saved_hyperparams = super().read_hyperparameters()
