@@ -47,10 +47,17 @@ THESIS_THRESHOLDS = {"CartPole-v0": 195.0, "MountainCarContinuous-v0": 90.0, "Lu
 DIAGNOSTICS = ["train/entropy", "train/explained_variance", "train/kl_divergence", "train/improvement_ratio"]
 
 
+# Ours, for an env whose spec has none: Walker2d-v5, a return that sb3-contrib's and Tianshou's
+# published 1M-step TRPO results pass (3827-4502)
+OUR_THRESHOLDS = {"Walker2d-v5": 3000.0}
+
+
 def solved_threshold(env_id: str) -> float | None:
     """:return: the return over 100 episodes that counts as solved, or ``None``"""
     if env_id in THESIS_THRESHOLDS:
         return THESIS_THRESHOLDS[env_id]
+    if env_id in OUR_THRESHOLDS:
+        return OUR_THRESHOLDS[env_id]
     import gymnasium as gym
 
     return gym.spec(env_id).reward_threshold
