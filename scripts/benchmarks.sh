@@ -57,6 +57,11 @@ for g in 0.97 0.98 0.99 0.999; do
 done
 sb3-pg benchmark --out $B/fig2.4_cartpole --n-jobs $JOBS --seeds 0 1 2 3 4 5 6 --runs "${GRID[@]}"
 
+# Beyond the thesis: Table 4.2's BipedalWalker-v3 TRPO (Mlp:100-50-25:elu, delta 0.001, gamma
+# 0.98, lambda 0.97: the thesis's one solved trial in 7), 1000 iterations of 10000 steps, with the
+# thesis's code's settings: do they change "solved in 1 of 7"?
+sb3-pg benchmark --out $B/bipedalwalker --n-jobs $JOBS --seeds 0 --per-seed --eval-episodes 10 --runs table4.2-bipedalwalker
+
 # Our TRPO vs sb3-contrib's with rl-zoo's tuned settings (benchmark/*.yml), same budget and seeds
 Z=zoo_hyperparams/benchmark
 RUNS=()
@@ -66,17 +71,22 @@ done
 sb3-pg benchmark --out $B/trpo_vs_contrib --n-jobs $JOBS --seeds 0 1 2 3 4 -n 100000 --x-axis timesteps --runs "${RUNS[@]}"
 
 # MuJoCo at 1M steps (issue 11): sb3-contrib's TRPO with rl-zoo's tuned settings and ours with its
-# default entry (the same settings, translated), 5 seeds; our NPG and VanillaPG (default entries)
-# on HalfCheetah and Hopper, 3 seeds; a deterministic evaluation of every final policy. About 45
-# runs of 10-18 minutes: resumable, split over sessions. The last command summarises them all.
+# default entry (Tianshou's MuJoCo settings, translated), 5 seeds; our NPG and VanillaPG (default
+# entries) on HalfCheetah and Hopper, 3 seeds; a deterministic evaluation of every final policy.
+# About 50 runs of 4-18 minutes: resumable, split over sessions. The last command summarises them all.
 MUJOCO=()
 for env in HalfCheetah-v5 Hopper-v5 Walker2d-v5 Ant-v5; do
-  MUJOCO+=(trpo:$env@$Z/trpo.yml sb3pg_trpo:$env)
+  MUJOCO+=(sb3pg_trpo:$env trpo:$env@$Z/trpo.yml)
 done
 sb3-pg benchmark --out $B/mujoco --n-jobs $JOBS --seeds 0 1 2 3 4 --x-axis timesteps --eval-episodes 10 --runs "${MUJOCO[@]}"
 OTHERS=(sb3pg_npg:HalfCheetah-v5 sb3pg_npg:Hopper-v5 sb3pg_vpg:HalfCheetah-v5 sb3pg_vpg:Hopper-v5)
 sb3-pg benchmark --out $B/mujoco --n-jobs $JOBS --seeds 0 1 2 --x-axis timesteps --eval-episodes 10 --runs "${OTHERS[@]}"
-sb3-pg benchmark --out $B/mujoco --summarize-only --seeds 0 1 2 3 4 --x-axis timesteps --runs "${MUJOCO[@]}" "${OTHERS[@]}"
+# How the default entries were chosen: ours with rl-zoo's translated sb3-contrib settings (the
+# default entries before), seed 0, against the same seed of the default entry
+TUNING=(sb3pg_trpo:HalfCheetah-v5@$Z/sb3pg_trpo.yml sb3pg_trpo:Hopper-v5@$Z/sb3pg_trpo.yml)
+sb3-pg benchmark --out $B/mujoco --n-jobs $JOBS --seeds 0 --x-axis timesteps --eval-episodes 10 --runs "${TUNING[@]}"
+sb3-pg benchmark --out $B/mujoco --summarize-only --seeds 0 1 2 3 4 --x-axis timesteps --eval-episodes 10 \
+  --runs "${MUJOCO[@]}" "${OTHERS[@]}" "${TUNING[@]}"
 
 # Thesis Tables 4.2 and 4.3: TRPO on LunarLanderContinuous, 500 iterations of 10000 steps:
 # Mlp:100-50-25:elu with delta 0.001 (gamma 0.98, lambda 0.99) vs Mlp:32:elu with delta 0.01; 2 seeds
