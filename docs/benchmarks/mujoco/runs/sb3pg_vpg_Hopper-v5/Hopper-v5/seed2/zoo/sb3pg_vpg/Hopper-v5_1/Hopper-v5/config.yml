@@ -1,0 +1,31 @@
+!!python/object/apply:collections.OrderedDict
+- - - batch_size
+    - 1024
+  - - critic_learning_rate
+    - lin_1e-3
+  - - gae_lambda
+    - 0.95
+  - - gamma
+    - 0.99
+  - - learning_rate
+    - 0.001
+  - - n_critic_updates
+    - 20
+  - - n_envs
+    - 16
+  - - n_steps
+    - 64
+  - - n_timesteps
+    - 1000000.0
+  - - normalize
+    - true
+  - - normalize_advantage
+    - true
+  - - policy
+    - MlpPolicy
+  - - policy_kwargs
+    - dict(log_std_init=-0.5)
+  - - value_fitter
+    - adam
+  - - value_target
+    - lambda_return
