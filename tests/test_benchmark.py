@@ -197,3 +197,30 @@ def test_evaluation_of_the_final_policy(tmp_path, spec):
     stamp = (folder / "evaluation.json").stat().st_mtime_ns
     main(["--runs", spec, "--seeds", "3", "-n", "128", "--out", str(tmp_path), "--eval-episodes", "3"])
     assert (folder / "evaluation.json").stat().st_mtime_ns == stamp
+
+
+def test_plot_keeps_each_configurations_colour_in_every_panel(tmp_path, monkeypatch):
+    """A configuration without a diagnostic (sb3-contrib logs no entropy) must not shift the others' colours."""
+    from matplotlib.colors import to_hex
+
+    from sb3_pg.zoo import benchmark
+
+    without_kl = _run("a", "CartPole-v1", 0, [10, 20, 30])
+    with_kl = _run("b", "CartPole-v1", 0, [15, 25, 35])
+    with_kl["progress"]["train/kl_divergence"] = np.array([np.nan, 0.01, 0.02, 0.03])
+    colours = {}
+
+    def record(plt, fig, path):
+        for ax in fig.axes:
+            for line in ax.get_lines():
+                if line.get_label().startswith(("a ", "b ")):
+                    colours[(ax.get_title(), line.get_label()[0])] = to_hex(line.get_color())
+        plt.close(fig)
+        return path
+
+    monkeypatch.setattr(benchmark, "_save", record)
+    benchmark.plot(tmp_path, {("a", "CartPole-v1"): [without_kl], ("b", "CartPole-v1"): [with_kl]}, "timesteps", False)
+    returns = "CartPole-v1: AverageReturn"
+    assert colours[(returns, "a")] != colours[(returns, "b")]
+    assert colours[("kl_divergence", "b")] == colours[(returns, "b")]
+    assert ("kl_divergence", "a") not in colours
