@@ -338,8 +338,9 @@ def plot(out: Path, runs: dict[tuple[str, str], list[dict]], x_axis: str, per_se
                     warnings.simplefilter("ignore", RuntimeWarning)  # iterations no seed has a value for yet
                     mean = np.where(counts == len(ys), np.nanmean(ys, axis=0), np.nan)  # only where every seed has one
                     se = np.nanstd(ys, axis=0, ddof=1) / np.sqrt(counts) if len(ys) > 1 else 0 * mean
-                ax.plot(x, mean, color=f"C{index % 10}", label=f"{label} ({len(usable)})")
-                ax.fill_between(x, mean - se, mean + se, color=f"C{index % 10}", alpha=0.25)
+                colour = f"C{index % 10}"
+                ax.plot(x, mean, color=colour, label=f"{label} ({len(usable)})")
+                ax.fill_between(x, mean - se, mean + se, color=colour, alpha=0.25)
             threshold = solved_threshold(env)
             if key == "rollout/ep_rew_mean" and threshold is not None:
                 ax.axhline(threshold, color="grey", linestyle=":", linewidth=1)
