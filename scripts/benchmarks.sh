@@ -85,12 +85,12 @@ sb3-pg benchmark --out $B/mujoco --n-jobs $JOBS --seeds 0 1 2 --x-axis timesteps
 # default entries before), seed 0, against the same seed of the default entry
 TUNING=(sb3pg_trpo:HalfCheetah-v5@$Z/sb3pg_trpo.yml sb3pg_trpo:Hopper-v5@$Z/sb3pg_trpo.yml)
 sb3-pg benchmark --out $B/mujoco --n-jobs $JOBS --seeds 0 --x-axis timesteps --eval-episodes 10 --runs "${TUNING[@]}"
-# Hopper-v5, where ours was behind sb3-contrib: the default entry with a wider start (log-std 0,
-# std 1: SB3's and rl-zoo's, against Tianshou's -0.5), 5 seeds
-HOPPER=("sb3pg_trpo:Hopper-v5+policy_kwargs=dict(log_std_init=0.0)")
-sb3-pg benchmark --out $B/mujoco --n-jobs $JOBS --seeds 0 1 2 3 4 --x-axis timesteps --eval-episodes 10 --runs "${HOPPER[@]}"
+# Hopper-v5 and Walker2d-v5, where ours was behind sb3-contrib or level with it: the default entry
+# with a wider start (log-std 0, std 1: SB3's and rl-zoo's, against Tianshou's -0.5), 5 seeds
+WIDER=("sb3pg_trpo:Hopper-v5+policy_kwargs=dict(log_std_init=0.0)" "sb3pg_trpo:Walker2d-v5+policy_kwargs=dict(log_std_init=0.0)")
+sb3-pg benchmark --out $B/mujoco --n-jobs $JOBS --seeds 0 1 2 3 4 --x-axis timesteps --eval-episodes 10 --runs "${WIDER[@]}"
 sb3-pg benchmark --out $B/mujoco --summarize-only --seeds 0 1 2 3 4 --x-axis timesteps --eval-episodes 10 \
-  --runs "${MUJOCO[@]}" "${OTHERS[@]}" "${TUNING[@]}" "${HOPPER[@]}"
+  --runs "${MUJOCO[@]}" "${OTHERS[@]}" "${TUNING[@]}" "${WIDER[@]}"
 
 # Thesis Tables 4.2 and 4.3: TRPO on LunarLanderContinuous, 500 iterations of 10000 steps:
 # Mlp:100-50-25:elu with delta 0.001 (gamma 0.98, lambda 0.99) vs Mlp:32:elu with delta 0.01; 2 seeds
