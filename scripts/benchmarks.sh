@@ -91,6 +91,8 @@ WIDER=("sb3pg_trpo:Hopper-v5+policy_kwargs=dict(log_std_init=0.0)" "sb3pg_trpo:W
 sb3-pg benchmark --out $B/mujoco --n-jobs $JOBS --seeds 0 1 2 3 4 --x-axis timesteps --eval-episodes 10 --runs "${WIDER[@]}"
 sb3-pg benchmark --out $B/mujoco --summarize-only --seeds 0 1 2 3 4 --x-axis timesteps --eval-episodes 10 \
   --runs "${MUJOCO[@]}" "${OTHERS[@]}" "${TUNING[@]}" "${WIDER[@]}"
+# The MuJoCo section's comparison, along-the-way and diagnostics tables
+python scripts/mujoco_tables.py
 
 # Thesis Tables 4.2 and 4.3: TRPO on LunarLanderContinuous, 500 iterations of 10000 steps:
 # Mlp:100-50-25:elu with delta 0.001 (gamma 0.98, lambda 0.99) vs Mlp:32:elu with delta 0.01; 2 seeds
