@@ -8,18 +8,17 @@ from stable_baselines3.common.buffers import RolloutBuffer
 from stable_baselines3.common.policies import ActorCriticPolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, PyTorchObs, Schedule
 
-from sb3_pg.common.natural_gradient import (
-    ConjugateGradientResult,
-    FisherVectorProduct,
-    assign_flat_parameters,
-    conjugate_gradient,
-    flat_parameters,
-)
-from sb3_pg.common.policy_gradient import PolicyBatch, PolicyGradientBase
+from sb3_pg.common.arguments import check_natural_gradient_arguments, check_option_combinations, check_step_schedule
+from sb3_pg.common.flat import assign_flat_parameters, flat_parameters
+from sb3_pg.common.natural_gradient import ConjugateGradientResult, FisherVectorProduct, conjugate_gradient
+from sb3_pg.common.policy_gradient import PolicyGradientBase
 from sb3_pg.common.policy_parts import observation_rows
-from sb3_pg.common.validation import check_positive, check_positive_int, check_unit_interval
+from sb3_pg.common.surrogate import PolicyBatch
 
 SelfNPG = TypeVar("SelfNPG", bound="NPG")
+
+#: ``beta`` where none is given (and no ``target_kl``)
+DEFAULT_LEARNING_RATE = 0.1
 
 
 class NPG(PolicyGradientBase):
@@ -34,45 +33,61 @@ class NPG(PolicyGradientBase):
     :param policy: The policy model to use (MlpPolicy, CnnPolicy, MultiInputPolicy, ...)
     :param env: The environment to learn from (if registered in Gym, can be str)
     :param learning_rate: ``beta``, the base step size ``alpha_0`` of the natural step (float or
-        SB3 schedule); unused when ``target_kl`` is set
-    :param n_steps: Number of steps to run for each environment per update; ignored when
-        ``batch_episodes`` is set
-    :param batch_episodes: If set, each batch is exactly this many complete episodes
+        SB3 schedule); ``None``: 0.1. Not used with ``target_kl``, where it must stay ``None``
+    :param n_steps: Number of steps to run for each environment per update; the batch is
+        ``n_steps * n_envs`` transitions (Algorithm 2). Not used (nor checked) when ``batch_episodes`` is set
+    :param batch_episodes: If set, each batch is exactly this many complete episodes, each
+        collected from its start under the current policy (Algorithm 1's batches)
     :param gamma: Discount factor
-    :param gae_lambda: Factor for trade-off of bias vs variance for Generalized Advantage Estimator
+    :param gae_lambda: Factor for trade-off of bias vs variance for Generalized Advantage
+        Estimator; 1.0 gives ``R^gamma - V`` (Algorithm 1's advantage)
     :param normalize_advantage: Whether to normalize the advantages (not in the thesis)
     :param target_kl: If set, the KL-normalised step with this trust-region size ``delta``
-        (mean KL summed over action dimensions)
+        (mean KL summed over action dimensions) instead of ``alpha_k`` (then leave ``learning_rate`` and
+        ``step_schedule`` unset)
     :param cg_max_steps: Maximum number of conjugate-gradient iterations
     :param cg_damping: Damping added to the Fisher matrix, ``F + cg_damping * I``
     :param cg_residual_tol: Conjugate gradient stops once the squared residual is below this
     :param sub_sampling_factor: Fisher-vector products use every ``sub_sampling_factor``-th
-        state; the gradient and every loss use the whole batch
+        state; the gradient and every loss (the line search's too) use the whole batch
     :param fisher_sample_fraction: If set, Fisher-vector products use this fraction of the
-        batch's states, drawn at random at each update (the thesis's code: 0.4 for NPG, 0.5 for
-        TRPO); exclusive with ``sub_sampling_factor``
-    :param value_target: ``"discounted_return"`` (thesis ``R^gamma``) or ``"lambda_return"`` (SB3)
-    :param value_fitter: ``"lbfgs"`` (full batch, thesis) or ``"adam"`` (minibatches)
-    :param critic_learning_rate: Learning rate of the Adam critic fit (``value_fitter="adam"``); ``None``:
-        1e-3. The L-BFGS fit takes none: giving one with ``value_fitter="lbfgs"`` is a ``ValueError``
-    :param n_critic_updates: L-BFGS iterations, or Adam epochs, per iteration
-    :param value_target_mixing: Fit the critic to ``(1 - m) * target + m * V_old`` (the thesis's code: 0.1)
+        batch's states, in (0, 1], drawn at random at each update (the thesis's code: 0.4 for NPG,
+        0.5 for TRPO); exclusive with ``sub_sampling_factor``
+    :param value_target: The critic's regression target: ``"discounted_return"`` (the thesis's
+        ``R^gamma``, bootstrapped at cut trajectories) or ``"lambda_return"`` (SB3's TD(lambda))
+    :param value_fitter: ``"lbfgs"``: L-BFGS on the full batch (the thesis), or ``"adam"``:
+        Adam over minibatches (as sb3-contrib's TRPO)
+    :param critic_learning_rate: Learning rate of the Adam critic fit (``value_fitter="adam"``),
+        float or schedule; ``None``: 1e-3. The L-BFGS fit takes none (its strong-Wolfe line
+        search chooses each step): giving one with ``value_fitter="lbfgs"`` is a ``ValueError``
+    :param n_critic_updates: L-BFGS iterations (thesis: at most 10), or Adam epochs
+    :param value_target_mixing: Fit the critic to ``(1 - m) * target + m * V_old`` (the predictions
+        the advantages used) instead of the target: a damped fit; the thesis's code used 0.1
     :param batch_size: Minibatch size of the Adam value fit
-    :param step_schedule: ``"harmonic"`` (thesis: ``alpha_k = beta / (floor(k / delta) + 1)``) or ``"constant"``
+    :param step_schedule: ``"harmonic"`` (the thesis's ``alpha_k = beta / (floor(k / delta) + 1)``;
+        ``None``: this one) or ``"constant"``. Not used with ``target_kl``, where it must stay ``None``
     :param schedule_delta: ``delta`` of the harmonic schedule
     :param use_sde: Whether to use generalized State Dependent Exploration (gSDE)
     :param sde_sample_freq: Sample a new noise matrix every n steps when using gSDE
-    :param batched_rollout: Actions from the actor alone each step, values and log-probabilities
-        for the whole batch afterwards (faster, same batch); ``False``: SB3's ``collect_rollouts``
-    :param clip_actions: Clip Box actions to the bounds before ``env.step`` (SB3); ``False``: the raw
-        sample (the thesis's code). ``predict`` always clips
-    :param bootstrap_time_limits: Bootstrap ``gamma * V(s_T)`` where a time limit ends an episode
-        (SB3); ``False``: a time limit is terminal (the thesis's code)
-    :param critic_time_feature: The critic also reads ``t / T``, the step within the episode over
-        the env's step limit; the policy does not (the thesis's code). Needs the batched rollout
+    :param batched_rollout: Sample each step's action with the actor alone and compute the
+        values and log-probabilities for the whole batch after the last step (same batch as
+        SB3's rollout, faster); ``False``: SB3's ``collect_rollouts``, which runs the whole
+        policy every step (with ``batch_episodes``: actions from ``policy(obs)``)
+    :param clip_actions: Clip Box actions to the bounds before ``env.step`` (SB3's rollout);
+        ``False`` sends the raw Gaussian sample (the thesis's code), which the buffer stores
+        either way. ``predict`` (and rl-zoo's ``enjoy``) still clip, as SB3's always do
+    :param bootstrap_time_limits: Where a time limit ends an episode, add ``gamma * V(s_T)`` to
+        the last reward (SB3's rollout); ``False`` treats it as terminal, ``V = 0`` after it (the
+        thesis's code)
+    :param critic_time_feature: The critic (baseline) also reads ``t / T``, the observation's step
+        within its episode over the env's step limit (``spec.max_episode_steps``); the policy
+        does not (the thesis's code). The critic's MLP is rebuilt one input wider, so SB3's
+        ``policy.predict_values`` / ``evaluate_actions`` / ``forward`` no longer apply to it
+        (``predict`` does). Needs the batched rollout or ``batch_episodes``, and an env with a step limit
     :param rollout_buffer_class: Rollout buffer class to use. If ``None``, it will be automatically selected.
     :param rollout_buffer_kwargs: Keyword arguments to pass to the rollout buffer on creation.
-    :param stats_window_size: Window size for the rollout logging (the thesis's AverageReturn uses 100)
+    :param stats_window_size: Window size for the rollout logging, specifying the number of episodes to average
+        the reported success rate, mean episode length, and mean reward over (the thesis's AverageReturn: 100)
     :param tensorboard_log: the log location for tensorboard (if None, no logging)
     :param policy_kwargs: additional arguments to be passed to the policy on creation
     :param verbose: Verbosity level: 0 for no output, 1 for info messages, 2 for debug messages
@@ -85,7 +100,7 @@ class NPG(PolicyGradientBase):
         self,
         policy: str | type[ActorCriticPolicy],
         env: GymEnv | str,
-        learning_rate: float | Schedule = 0.1,
+        learning_rate: float | Schedule | None = None,
         n_steps: int = 2048,
         batch_episodes: int | None = None,
         gamma: float = 0.99,
@@ -103,7 +118,7 @@ class NPG(PolicyGradientBase):
         n_critic_updates: int = 10,
         value_target_mixing: float = 0.0,
         batch_size: int = 128,
-        step_schedule: str = "harmonic",
+        step_schedule: str | None = None,
         schedule_delta: int = 1,
         use_sde: bool = False,
         sde_sample_freq: int = -1,
@@ -121,18 +136,11 @@ class NPG(PolicyGradientBase):
         device: th.device | str = "auto",
         _init_setup_model: bool = True,
     ):
-        if target_kl is not None:
-            check_positive("target_kl", target_kl)
-        check_positive_int("cg_max_steps", cg_max_steps)
-        check_positive("cg_damping", cg_damping, allow_zero=True)
-        check_positive("cg_residual_tol", cg_residual_tol, allow_zero=True)
-        check_positive_int("sub_sampling_factor", sub_sampling_factor)
-        if fisher_sample_fraction is not None:
-            check_unit_interval("fisher_sample_fraction", fisher_sample_fraction)
-            if fisher_sample_fraction == 0.0:
-                raise ValueError("fisher_sample_fraction must be in (0, 1], got 0.0")
-            if sub_sampling_factor != 1:
-                raise ValueError("fisher_sample_fraction and sub_sampling_factor > 1 both subsample the Fisher's states: set one")
+        check_natural_gradient_arguments(dict(
+            target_kl=target_kl, cg_max_steps=cg_max_steps, cg_damping=cg_damping, cg_residual_tol=cg_residual_tol,
+            sub_sampling_factor=sub_sampling_factor, fisher_sample_fraction=fisher_sample_fraction,
+        ))
+        learning_rate, step_schedule = self._step_size_arguments(learning_rate, step_schedule, schedule_delta, target_kl)
         self.fisher_sample_fraction = fisher_sample_fraction
         self.target_kl = target_kl
         self.cg_max_steps = cg_max_steps
@@ -173,6 +181,28 @@ class NPG(PolicyGradientBase):
             _init_setup_model=_init_setup_model,
         )
 
+    @staticmethod
+    def _step_size_arguments(
+        learning_rate: float | Schedule | None, step_schedule: str | None, schedule_delta: int, target_kl: float | None
+    ) -> tuple[float | Schedule | None, str | None]:
+        """
+        :return: ``learning_rate`` and ``step_schedule`` as the step uses them: the defaults where
+            ``alpha_k`` sets the step, ``None`` for the KL-normalised one
+        :raises InvalidArgumentError: for a step size given with ``target_kl``, or a bad one
+        """
+        if target_kl is not None:
+            check_option_combinations(dict(npg_target_kl=target_kl, learning_rate=learning_rate, step_schedule=step_schedule))
+            return None, None
+        learning_rate = DEFAULT_LEARNING_RATE if learning_rate is None else learning_rate
+        step_schedule = "harmonic" if step_schedule is None else step_schedule
+        check_step_schedule(learning_rate, step_schedule, schedule_delta)
+        return learning_rate, step_schedule
+
+    @property
+    def _learning_rate_sets_policy_step(self) -> bool:
+        # alpha_k, unless the KL-normalised step (target_kl) sets the step's length
+        return self.target_kl is None
+
     def _setup_model(self) -> None:
         super()._setup_model()
         # SB3's policy builds an optimizer over all its parameters; the natural step needs none
@@ -194,12 +224,12 @@ class NPG(PolicyGradientBase):
         result = conjugate_gradient(fisher_vector_product, batch.gradient, self.cg_max_steps, self.cg_residual_tol)
         return fisher_vector_product, result
 
-    def _policy_step(self, batch: PolicyBatch, step_size: float) -> dict[str, Any]:
+    def _policy_step(self, batch: PolicyBatch) -> dict[str, Any]:
         fisher_vector_product, cg = self._natural_direction(batch)
         logs: dict[str, Any] = {"cg_iterations": cg.iterations, "cg_residual": cg.residual_norm}
         if not bool(th.isfinite(cg.solution).all()):
             return {**logs, "skipped": True}
-        logs.update(self._step_along(batch, cg.solution, fisher_vector_product, step_size))
+        logs.update(self._step_along(batch, cg.solution, fisher_vector_product))
         return logs
 
     def _kl_normalised_scale(self, direction: th.Tensor, fisher_vector_product: FisherVectorProduct, max_kl: float) -> float:
@@ -209,12 +239,12 @@ class NPG(PolicyGradientBase):
             return 0.0
         return math.sqrt(2.0 * max_kl / curvature)
 
-    def _step_along(
-        self, batch: PolicyBatch, direction: th.Tensor, fisher_vector_product: FisherVectorProduct, step_size: float
-    ) -> dict[str, Any]:
+    def _step_along(self, batch: PolicyBatch, direction: th.Tensor, fisher_vector_product: FisherVectorProduct) -> dict[str, Any]:
         """Algorithm 3 line 7, ``theta_k + alpha_k x``, or the KL-normalised step when ``target_kl`` is set."""
         if self.target_kl is not None:
             step_size = self._kl_normalised_scale(direction, fisher_vector_product, self.target_kl)
+        else:
+            step_size = self._step_size()
         assign_flat_parameters(batch.params, flat_parameters(batch.params) + step_size * direction)
         return {"step_size": step_size}
 

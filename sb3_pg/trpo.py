@@ -6,11 +6,10 @@ import torch as th
 from stable_baselines3.common.buffers import RolloutBuffer
 from stable_baselines3.common.policies import ActorCriticPolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
-from stable_baselines3.common.utils import FloatSchedule
 
+from sb3_pg.common.arguments import check_line_search_arguments, check_step_size
 from sb3_pg.common.natural_gradient import FisherVectorProduct, backtracking_line_search
-from sb3_pg.common.policy_gradient import ADAM_CRITIC_LEARNING_RATE, PolicyBatch
-from sb3_pg.common.validation import check_positive_int, check_unit_interval
+from sb3_pg.common.surrogate import PolicyBatch
 from sb3_pg.npg import NPG
 
 SelfTRPO = TypeVar("SelfTRPO", bound="TRPO")
@@ -34,11 +33,13 @@ class TRPO(NPG):
         schedule, as in sb3-contrib's TRPO, whose policy step has no learning rate; ``None``: 1e-3.
         The default L-BFGS fit takes none (its strong-Wolfe line search chooses each step): giving
         one with ``value_fitter="lbfgs"`` is a ``ValueError`` that says to set ``value_fitter="adam"``
-    :param n_steps: Number of steps to run for each environment per update; ignored when
-        ``batch_episodes`` is set
-    :param batch_episodes: If set, each batch is exactly this many complete episodes
+    :param n_steps: Number of steps to run for each environment per update; the batch is
+        ``n_steps * n_envs`` transitions (Algorithm 2). Not used (nor checked) when ``batch_episodes`` is set
+    :param batch_episodes: If set, each batch is exactly this many complete episodes, each
+        collected from its start under the current policy (Algorithm 1's batches)
     :param gamma: Discount factor
-    :param gae_lambda: Factor for trade-off of bias vs variance for Generalized Advantage Estimator
+    :param gae_lambda: Factor for trade-off of bias vs variance for Generalized Advantage
+        Estimator; 1.0 gives ``R^gamma - V`` (Algorithm 1's advantage)
     :param normalize_advantage: Whether to normalize the advantages (not in the thesis)
     :param target_kl: Trust-region size ``delta``: maximum mean KL of an accepted step
     :param cg_max_steps: Maximum number of conjugate-gradient iterations
@@ -50,27 +51,39 @@ class TRPO(NPG):
     :param accept_ratio: ``epsilon`` of Algorithm 4: fraction of the linearly expected gain an
         accepted step must reach
     :param sub_sampling_factor: Fisher-vector products use every ``sub_sampling_factor``-th
-        state; the gradient and the line search use the whole batch
-    :param fisher_sample_fraction: If set, Fisher-vector products use this random fraction of the
-        batch's states, drawn at each update (the thesis's code: 0.5); exclusive with ``sub_sampling_factor``
-    :param value_target: ``"discounted_return"`` (thesis ``R^gamma``) or ``"lambda_return"`` (SB3)
-    :param value_fitter: ``"lbfgs"`` (full batch, thesis) or ``"adam"`` (minibatches, sb3-contrib)
-    :param n_critic_updates: L-BFGS iterations, or Adam epochs, per iteration
-    :param value_target_mixing: Fit the critic to ``(1 - m) * target + m * V_old`` (the thesis's code: 0.1)
+        state; the gradient and every loss (the line search's too) use the whole batch
+    :param fisher_sample_fraction: If set, Fisher-vector products use this fraction of the
+        batch's states, in (0, 1], drawn at random at each update (the thesis's code: 0.4 for NPG,
+        0.5 for TRPO); exclusive with ``sub_sampling_factor``
+    :param value_target: The critic's regression target: ``"discounted_return"`` (the thesis's
+        ``R^gamma``, bootstrapped at cut trajectories) or ``"lambda_return"`` (SB3's TD(lambda))
+    :param value_fitter: ``"lbfgs"``: L-BFGS on the full batch (the thesis), or ``"adam"``:
+        Adam over minibatches (as sb3-contrib's TRPO)
+    :param n_critic_updates: L-BFGS iterations (thesis: at most 10), or Adam epochs
+    :param value_target_mixing: Fit the critic to ``(1 - m) * target + m * V_old`` (the predictions
+        the advantages used) instead of the target: a damped fit; the thesis's code used 0.1
     :param batch_size: Minibatch size of the Adam value fit
     :param use_sde: Whether to use generalized State Dependent Exploration (gSDE)
     :param sde_sample_freq: Sample a new noise matrix every n steps when using gSDE
-    :param batched_rollout: Actions from the actor alone each step, values and log-probabilities
-        for the whole batch afterwards (faster, same batch); ``False``: SB3's ``collect_rollouts``
-    :param clip_actions: Clip Box actions to the bounds before ``env.step`` (SB3); ``False``: the raw
-        sample (the thesis's code). ``predict`` always clips
-    :param bootstrap_time_limits: Bootstrap ``gamma * V(s_T)`` where a time limit ends an episode
-        (SB3); ``False``: a time limit is terminal (the thesis's code)
-    :param critic_time_feature: The critic also reads ``t / T``, the step within the episode over
-        the env's step limit; the policy does not (the thesis's code). Needs the batched rollout
+    :param batched_rollout: Sample each step's action with the actor alone and compute the
+        values and log-probabilities for the whole batch after the last step (same batch as
+        SB3's rollout, faster); ``False``: SB3's ``collect_rollouts``, which runs the whole
+        policy every step (with ``batch_episodes``: actions from ``policy(obs)``)
+    :param clip_actions: Clip Box actions to the bounds before ``env.step`` (SB3's rollout);
+        ``False`` sends the raw Gaussian sample (the thesis's code), which the buffer stores
+        either way. ``predict`` (and rl-zoo's ``enjoy``) still clip, as SB3's always do
+    :param bootstrap_time_limits: Where a time limit ends an episode, add ``gamma * V(s_T)`` to
+        the last reward (SB3's rollout); ``False`` treats it as terminal, ``V = 0`` after it (the
+        thesis's code)
+    :param critic_time_feature: The critic (baseline) also reads ``t / T``, the observation's step
+        within its episode over the env's step limit (``spec.max_episode_steps``); the policy
+        does not (the thesis's code). The critic's MLP is rebuilt one input wider, so SB3's
+        ``policy.predict_values`` / ``evaluate_actions`` / ``forward`` no longer apply to it
+        (``predict`` does). Needs the batched rollout or ``batch_episodes``, and an env with a step limit
     :param rollout_buffer_class: Rollout buffer class to use. If ``None``, it will be automatically selected.
     :param rollout_buffer_kwargs: Keyword arguments to pass to the rollout buffer on creation.
-    :param stats_window_size: Window size for the rollout logging (the thesis's AverageReturn uses 100)
+    :param stats_window_size: Window size for the rollout logging, specifying the number of episodes to average
+        the reported success rate, mean episode length, and mean reward over (the thesis's AverageReturn: 100)
     :param tensorboard_log: the log location for tensorboard (if None, no logging)
     :param policy_kwargs: additional arguments to be passed to the policy on creation
     :param verbose: Verbosity level: 0 for no output, 1 for info messages, 2 for debug messages
@@ -78,6 +91,9 @@ class TRPO(NPG):
     :param device: Device (cpu, cuda, ...) on which the code should be run.
     :param _init_setup_model: Whether or not to build the network at the creation of the instance
     """
+
+    #: As sb3-contrib's TRPO: the trust region sets the policy step, learning_rate the Adam critic's
+    _learning_rate_sets_critic = True
 
     def __init__(
         self,
@@ -119,19 +135,14 @@ class TRPO(NPG):
         device: th.device | str = "auto",
         _init_setup_model: bool = True,
     ):
-        if target_kl is None:
-            raise ValueError("target_kl must be a finite number > 0, got None")
-        check_unit_interval("line_search_shrinking_factor", line_search_shrinking_factor, open_interval=True)
-        check_unit_interval("accept_ratio", accept_ratio, open_interval=True)
-        check_positive_int("line_search_max_iter", line_search_max_iter)
+        check_line_search_arguments(target_kl, line_search_shrinking_factor, line_search_max_iter, accept_ratio)
         self.line_search_shrinking_factor = line_search_shrinking_factor
         self.line_search_max_iter = line_search_max_iter
         self.accept_ratio = accept_ratio
         super().__init__(
             policy,
             env,
-            # The critic's (see _learning_rate_sets_policy_step): the trust region sets the policy step
-            learning_rate=learning_rate,  # type: ignore[arg-type]  # may be None: see _setup_lr_schedule
+            learning_rate=learning_rate,
             n_steps=n_steps,
             batch_episodes=batch_episodes,
             gamma=gamma,
@@ -148,7 +159,6 @@ class TRPO(NPG):
             n_critic_updates=n_critic_updates,
             value_target_mixing=value_target_mixing,
             batch_size=batch_size,
-            step_schedule="constant",
             use_sde=use_sde,
             sde_sample_freq=sde_sample_freq,
             batched_rollout=batched_rollout,
@@ -166,22 +176,23 @@ class TRPO(NPG):
             _init_setup_model=_init_setup_model,
         )
 
-    _learning_rate_sets_policy_step = False
-    _LINE_SEARCH_LOGS = ("step_size", "surrogate_improvement", "expected_improvement", "improvement_ratio", "line_search_success")
+    @staticmethod
+    def _step_size_arguments(
+        learning_rate: float | Schedule | None, step_schedule: str | None, schedule_delta: int, target_kl: float | None
+    ) -> tuple[float | Schedule | None, str | None]:
+        # learning_rate is the critic's (None: its default); the trust region leaves no step schedule
+        if learning_rate is not None:
+            check_step_size("learning_rate", learning_rate)
+        return learning_rate, None
 
-    def _setup_lr_schedule(self) -> None:
-        # SB3's policy needs a schedule to build; the Adam critic's when there is one
-        self.lr_schedule = FloatSchedule(ADAM_CRITIC_LEARNING_RATE if self.learning_rate is None else self.learning_rate)
-
-    def _step_along(
-        self, batch: PolicyBatch, direction: th.Tensor, fisher_vector_product: FisherVectorProduct, step_size: float
-    ) -> dict[str, Any]:
+    def _step_along(self, batch: PolicyBatch, direction: th.Tensor, fisher_vector_product: FisherVectorProduct) -> dict[str, Any]:
         """Algorithm 5 lines 6-7: the KL-scaled step, shortened by Algorithm 4's line search."""
         assert self.target_kl is not None
         scale = self._kl_normalised_scale(direction, fisher_vector_product, self.target_kl)
         if scale == 0.0:
             # No curvature along x (e.g. all advantages zero): no step, and no search to succeed
-            return {**dict.fromkeys(self._LINE_SEARCH_LOGS, 0.0), "line_search_backtracks": 0}
+            return {"step_size": 0.0, "surrogate_improvement": 0.0, "expected_improvement": 0.0, "improvement_ratio": 0.0,
+                    "line_search_backtracks": 0, "line_search_success": 0.0, "kl_divergence": 0.0}
         with th.no_grad():
             result = backtracking_line_search(
                 batch.params,
@@ -194,13 +205,15 @@ class TRPO(NPG):
                 max_iter=self.line_search_max_iter,
             )
         accepted_fraction = self.line_search_shrinking_factor**result.backtracks if result.accepted else 0.0
+        # Of the step taken (zero where none was accepted); the KL was measured by the search
         return {
             "step_size": scale * accepted_fraction,
-            "surrogate_improvement": result.improvement if result.accepted else 0.0,
+            "surrogate_improvement": result.improvement,
             "expected_improvement": result.expected_improvement,
             "improvement_ratio": result.improvement_ratio,
             "line_search_backtracks": result.backtracks,
             "line_search_success": float(result.accepted),
+            "kl_divergence": result.kl,
         }
 
     def learn(

@@ -8,8 +8,11 @@ from stable_baselines3.common.policies import ActorCriticPolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.common.utils import update_learning_rate
 
-from sb3_pg.common.policy_gradient import PolicyBatch, PolicyGradientBase
+from sb3_pg.common.arguments import InvalidArgumentError, check_step_schedule, is_number
+from sb3_pg.common.flat import flat_to_grads
+from sb3_pg.common.policy_gradient import PolicyGradientBase
 from sb3_pg.common.policy_parts import actor_parameters
+from sb3_pg.common.surrogate import PolicyBatch
 
 SelfVanillaPG = TypeVar("SelfVanillaPG", bound="VanillaPG")
 
@@ -28,35 +31,49 @@ class VanillaPG(PolicyGradientBase):
     :param env: The environment to learn from (if registered in Gym, can be str)
     :param learning_rate: Policy step size ``alpha_0`` (the optimizer's learning rate), a float or
         an SB3 schedule of the remaining progress
-    :param n_steps: Number of steps to run for each environment per update (batch
-        ``n_steps * n_envs``); ignored when ``batch_episodes`` is set
-    :param batch_episodes: If set, each batch is exactly this many complete episodes (Algorithm 1)
+    :param n_steps: Number of steps to run for each environment per update; the batch is
+        ``n_steps * n_envs`` transitions (Algorithm 2). Not used (nor checked) when ``batch_episodes`` is set
+    :param batch_episodes: If set, each batch is exactly this many complete episodes, each
+        collected from its start under the current policy (Algorithm 1's batches)
     :param gamma: Discount factor
-    :param gae_lambda: Factor for trade-off of bias vs variance for Generalized Advantage Estimator
+    :param gae_lambda: Factor for trade-off of bias vs variance for Generalized Advantage
+        Estimator; 1.0 gives ``R^gamma - V`` (Algorithm 1's advantage)
     :param normalize_advantage: Whether to normalize the advantages (not in the thesis)
     :param max_grad_norm: If set, clip the policy gradient to this norm (not in the thesis)
-    :param value_target: ``"discounted_return"`` (thesis ``R^gamma``) or ``"lambda_return"`` (SB3)
-    :param value_fitter: ``"lbfgs"`` (full batch, thesis) or ``"adam"`` (minibatches)
-    :param critic_learning_rate: Learning rate of the Adam critic fit (``value_fitter="adam"``); ``None``:
-        1e-3. The L-BFGS fit takes none: giving one with ``value_fitter="lbfgs"`` is a ``ValueError``
-    :param n_critic_updates: L-BFGS iterations, or Adam epochs, per iteration
-    :param value_target_mixing: Fit the critic to ``(1 - m) * target + m * V_old`` (the thesis's code: 0.1)
+    :param value_target: The critic's regression target: ``"discounted_return"`` (the thesis's
+        ``R^gamma``, bootstrapped at cut trajectories) or ``"lambda_return"`` (SB3's TD(lambda))
+    :param value_fitter: ``"lbfgs"``: L-BFGS on the full batch (the thesis), or ``"adam"``:
+        Adam over minibatches (as sb3-contrib's TRPO)
+    :param critic_learning_rate: Learning rate of the Adam critic fit (``value_fitter="adam"``),
+        float or schedule; ``None``: 1e-3. The L-BFGS fit takes none (its strong-Wolfe line
+        search chooses each step): giving one with ``value_fitter="lbfgs"`` is a ``ValueError``
+    :param n_critic_updates: L-BFGS iterations (thesis: at most 10), or Adam epochs
+    :param value_target_mixing: Fit the critic to ``(1 - m) * target + m * V_old`` (the predictions
+        the advantages used) instead of the target: a damped fit; the thesis's code used 0.1
     :param batch_size: Minibatch size of the Adam value fit
-    :param step_schedule: ``"constant"`` or ``"harmonic"`` (``alpha_k = alpha_0 / (floor(k / delta) + 1)``)
+    :param step_schedule: ``"constant"`` or ``"harmonic"``: ``alpha_k = alpha_0 / (floor(k / delta) + 1)``
     :param schedule_delta: ``delta`` of the harmonic schedule
     :param use_sde: Whether to use generalized State Dependent Exploration (gSDE)
     :param sde_sample_freq: Sample a new noise matrix every n steps when using gSDE
-    :param batched_rollout: Actions from the actor alone each step, values and log-probabilities
-        for the whole batch afterwards (faster, same batch); ``False``: SB3's ``collect_rollouts``
-    :param clip_actions: Clip Box actions to the bounds before ``env.step`` (SB3); ``False``: the raw
-        sample (the thesis's code). ``predict`` always clips
-    :param bootstrap_time_limits: Bootstrap ``gamma * V(s_T)`` where a time limit ends an episode
-        (SB3); ``False``: a time limit is terminal (the thesis's code)
-    :param critic_time_feature: The critic also reads ``t / T``, the step within the episode over
-        the env's step limit; the policy does not (the thesis's code). Needs the batched rollout
+    :param batched_rollout: Sample each step's action with the actor alone and compute the
+        values and log-probabilities for the whole batch after the last step (same batch as
+        SB3's rollout, faster); ``False``: SB3's ``collect_rollouts``, which runs the whole
+        policy every step (with ``batch_episodes``: actions from ``policy(obs)``)
+    :param clip_actions: Clip Box actions to the bounds before ``env.step`` (SB3's rollout);
+        ``False`` sends the raw Gaussian sample (the thesis's code), which the buffer stores
+        either way. ``predict`` (and rl-zoo's ``enjoy``) still clip, as SB3's always do
+    :param bootstrap_time_limits: Where a time limit ends an episode, add ``gamma * V(s_T)`` to
+        the last reward (SB3's rollout); ``False`` treats it as terminal, ``V = 0`` after it (the
+        thesis's code)
+    :param critic_time_feature: The critic (baseline) also reads ``t / T``, the observation's step
+        within its episode over the env's step limit (``spec.max_episode_steps``); the policy
+        does not (the thesis's code). The critic's MLP is rebuilt one input wider, so SB3's
+        ``policy.predict_values`` / ``evaluate_actions`` / ``forward`` no longer apply to it
+        (``predict`` does). Needs the batched rollout or ``batch_episodes``, and an env with a step limit
     :param rollout_buffer_class: Rollout buffer class to use. If ``None``, it will be automatically selected.
     :param rollout_buffer_kwargs: Keyword arguments to pass to the rollout buffer on creation.
-    :param stats_window_size: Window size for the rollout logging (the thesis's AverageReturn uses 100)
+    :param stats_window_size: Window size for the rollout logging, specifying the number of episodes to average
+        the reported success rate, mean episode length, and mean reward over (the thesis's AverageReturn: 100)
     :param tensorboard_log: the log location for tensorboard (if None, no logging)
     :param policy_kwargs: additional arguments to be passed to the policy on creation
     :param verbose: Verbosity level: 0 for no output, 1 for info messages, 2 for debug messages
@@ -100,8 +117,9 @@ class VanillaPG(PolicyGradientBase):
         device: th.device | str = "auto",
         _init_setup_model: bool = True,
     ):
-        if max_grad_norm is not None and not max_grad_norm > 0:
-            raise ValueError(f"max_grad_norm must be None or positive, got {max_grad_norm!r}")
+        if max_grad_norm is not None and not (is_number(max_grad_norm) and max_grad_norm > 0):
+            raise InvalidArgumentError(f"max_grad_norm must be None or positive, got {max_grad_norm!r}")
+        check_step_schedule(learning_rate, step_schedule, schedule_delta)
         super().__init__(
             policy,
             env,
@@ -151,14 +169,13 @@ class VanillaPG(PolicyGradientBase):
         state_dicts, tensors = super()._get_torch_save_params()
         return [*state_dicts, "policy.optimizer"], tensors
 
-    def _policy_step(self, batch: PolicyBatch, step_size: float) -> dict[str, Any]:
+    def _policy_step(self, batch: PolicyBatch) -> dict[str, Any]:
         """One optimizer step along the policy gradient (Algorithm 1 line 9, Algorithm 2 line 12)."""
+        step_size = self._step_size()
         update_learning_rate(self.policy.optimizer, step_size)
         self.policy.optimizer.zero_grad()
         # The optimizer minimises: its gradient is that of the loss -mean(A log pi)
-        pieces = th.split(-batch.gradient, [p.numel() for p in batch.params])
-        for param, piece in zip(batch.params, pieces, strict=True):
-            param.grad = piece.view_as(param).clone()
+        flat_to_grads(batch.params, -batch.gradient)
         if self.max_grad_norm is not None:
             th.nn.utils.clip_grad_norm_(batch.params, self.max_grad_norm)
         self.policy.optimizer.step()

@@ -19,13 +19,14 @@ from torch import nn
 
 from sb3_pg import NPG
 from sb3_pg.common.callbacks import StopTrainingOnIterations
-from sb3_pg.common.natural_gradient import assign_flat_parameters, flat_parameters
+from sb3_pg.common.flat import assign_flat_parameters, flat_parameters
 
 
 class AdamFirstStepNPG(NPG):
     """NPG whose step is torch Adam's first step with the natural gradient as the gradient."""
 
-    def _step_along(self, batch, direction, fisher_vector_product, step_size):
+    def _step_along(self, batch, direction, fisher_vector_product):
+        step_size = self._step_size()
         assign_flat_parameters(batch.params, flat_parameters(batch.params) + step_size * direction / (direction.abs() + 1e-8))
         return {"step_size": step_size}
 

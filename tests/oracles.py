@@ -106,3 +106,9 @@ def closed_form_kl(old, new):
         m0, s0, m1, s1 = old.loc, old.scale, new.loc, new.scale
         return ((s1 / s0).log() + (s0**2 + (m0 - m1) ** 2) / (2 * s1**2) - 0.5).sum(-1)
     raise TypeError(type(old))
+
+
+def explicit_fisher(policy, params, obs):
+    """The Fisher matrix of ``params`` from :func:`fisher_oracle`."""
+    names = {id(p): name for name, p in policy.named_parameters()}
+    return fisher_oracle(policy, [names[id(p)] for p in params], obs)[1]

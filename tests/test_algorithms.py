@@ -1,6 +1,8 @@
 """Behaviour shared by VanillaPG, NPG and TRPO: spaces, save/load, determinism, guards, logging."""
 
 import math
+import subprocess
+import sys
 
 import gymnasium as gym
 import numpy as np
@@ -9,29 +11,11 @@ import torch as th
 from stable_baselines3.common.env_util import make_vec_env
 
 from sb3_pg import NPG, TRPO, VanillaPG
-from sb3_pg.common.natural_gradient import flat_parameters
+from sb3_pg.common.flat import flat_parameters
 from sb3_pg.common.policy_parts import actor_parameters, critic_parameters
-from tests.helpers import MlpTrunk, collect_one_rollout
+from tests.helpers import DummyMultiEnv, MlpTrunk, collect_one_rollout, critic_mse
 
 ALGOS = [VanillaPG, NPG, TRPO]
-
-
-class DummyMultiEnv(gym.Env):
-    """Random observations (from the env's seeded generator), action space chosen by the test."""
-
-    def __init__(self, action_space):
-        self.observation_space = gym.spaces.Box(-1, 1, (3,), dtype=np.float32)
-        self.action_space = action_space
-        self._t = 0
-
-    def reset(self, seed=None, options=None):
-        super().reset(seed=seed)
-        self._t = 0
-        return self.np_random.uniform(-1, 1, 3).astype(np.float32), {}
-
-    def step(self, action):
-        self._t += 1
-        return self.np_random.uniform(-1, 1, 3).astype(np.float32), float(self.np_random.normal()), False, self._t >= 20, {}
 
 
 @pytest.mark.parametrize("algo", ALGOS)
@@ -121,8 +105,12 @@ def test_value_fit_lowers_loss_and_leaves_policy_unchanged(value_fitter, share):
     if share:
         trunk = flat_parameters(list(model.policy.features_extractor.parameters()))
         assert any(p is q for p in actor_parameters(model.policy) for q in model.policy.features_extractor.parameters())
+    mse_before = critic_mse(model)
     logs = model._fit_value_function()
-    assert logs["value_loss"] < 0.9 * logs["value_loss_before"]
+    # SB3's own critic output, against the targets: lower, as logged
+    assert critic_mse(model) < 0.9 * mse_before
+    assert logs["value_loss"] == pytest.approx(critic_mse(model), rel=1e-4)
+    assert logs["value_loss_before"] == pytest.approx(mse_before, rel=1e-4)
     assert th.equal(flat_parameters(actor_parameters(model.policy)), actor_before)
     assert not th.equal(flat_parameters(critic_parameters(model.policy)), critic_before)
     if share:
@@ -173,8 +161,13 @@ def test_logs_train_diagnostics_to_tensorboard(algo, tmp_path):
 
 
 @pytest.mark.parametrize("algo", ALGOS)
-def test_progress_bar(algo):
-    algo("MlpPolicy", "CartPole-v1", n_steps=32, seed=0, policy_kwargs=dict(net_arch=[8])).learn(64, progress_bar=True)
+def test_progress_bar_counts_every_step(algo):
+    # In a process of its own, as a user runs it: the bar's last line shows all 96 steps done
+    code = (f"from sb3_pg import {algo.__name__}; {algo.__name__}('MlpPolicy', 'CartPole-v1', n_steps=32, seed=0, "
+            "policy_kwargs=dict(net_arch=[8])).learn(96, progress_bar=True)")
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert "96/96" in result.stdout + result.stderr
 
 
 @pytest.mark.parametrize("algo", ALGOS)
@@ -218,4 +211,9 @@ def test_last_update_diagnostics_reach_the_log(tmp_path, algo_class):
     model.learn(32)  # one iteration: SB3 alone would never write its train/ values
     rows = list(csv.DictReader(open(tmp_path / "progress.csv")))
     assert [row["time/iterations"] for row in rows] == ["1", ""]
-    assert rows[-1]["train/n_updates"] == "1" and float(rows[-1]["train/explained_variance"]) <= 1.0
+    assert rows[-1]["train/n_updates"] == "1"
+    # The explained variance of the baseline the advantages used: 1 - Var(R - V) / Var(R), by hand
+    buffer = model.rollout_buffer
+    returns, values = buffer.returns.reshape(-1), buffer.values.reshape(-1)
+    assert float(rows[-1]["train/explained_variance"]) == pytest.approx(1 - np.var(returns - values) / np.var(returns),
+                                                                        rel=1e-4)

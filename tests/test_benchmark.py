@@ -23,11 +23,11 @@ def test_parse_spec_forms():
         parse_spec("trpo:CartPole-v1+gamma")
 
 
-def _run(label, env, seed, returns, steps_per_iteration=100):
+def _run(label, env, seed, returns, steps_per_iteration=100, algo="sb3pg_trpo"):
     returns = np.asarray(returns, dtype=float)
     progress = {"rollout/ep_rew_mean": returns, "time/iterations": np.arange(1, len(returns) + 1),
                 "time/total_timesteps": steps_per_iteration * np.arange(1, len(returns) + 1)}
-    return dict(label=label, env=env, seed=seed, timesteps=int(progress["time/total_timesteps"][-1]), wall_time_s=10.0,
+    return dict(label=label, algo=algo, env=env, seed=seed, timesteps=int(progress["time/total_timesteps"][-1]), wall_time_s=10.0,
                 fps=50.0, progress=progress)
 
 
@@ -49,6 +49,17 @@ def test_summary_numbers(tmp_path):
     # The iteration at which each seed first passed the threshold (1-based), "-" for never
     assert rows["a"]["iterations_to_solve"] == "2 3 -" and "| 2 3 - |" in table
     assert (tmp_path / "summary.csv").read_text().startswith("label,env,seeds,final_return_mean")
+
+
+def test_mean_kl_is_read_where_each_library_logs_it(tmp_path):
+    ours, contrib = _run("ours", "Pendulum-v1", 0, [1, 2, 3]), _run("theirs", "Pendulum-v1", 0, [1, 2, 3], algo="trpo")
+    # SB3 writes each update's train/ values one row later (a final row for the last update)
+    ours["progress"]["train/kl_divergence"] = np.array([np.nan, 0.01, 0.02])
+    contrib["progress"]["train/kl_divergence_loss"] = np.array([np.nan, 0.003, 0.005])
+    rows = {row["label"]: row for row in summarize(tmp_path, {("ours", "Pendulum-v1"): [ours],
+                                                              ("theirs", "Pendulum-v1"): [contrib]})}
+    assert rows["ours"]["mean_kl"] == pytest.approx(0.015)
+    assert rows["theirs"]["mean_kl"] == pytest.approx(0.004)
 
 
 def test_benchmark_runs_in_parallel_resumes_and_plots(tmp_path, capsys):
@@ -100,9 +111,9 @@ def test_speed_pair_starts_from_the_same_weights_and_times_every_phase():
         assert th.equal(mine, contrib)
     assert ours.target_kl == theirs.target_kl * 1 and ours.value_fitter == "adam" and ours.batch_size == theirs.batch_size
     times = iteration_times("CartPole-v1", 64, 1, [8])
-    assert all(times[key] > 0 for key in ("ceiling_rollout", "ours_policy_step", "ours_value_fit", "contrib_policy_step"))
-    assert times["ours_train"] >= times["ours_policy_step"] + times["ours_value_fit"]
-    assert times["ours_fps"] == 64 / (times["ours_rollout"] + times["ours_train"])
+    # The phases are timed inside the one train() they are parts of, and the floor's loop holds
+    # both the env step and the actor's forward
+    assert times["ours_train"] >= times["ours_policy_step"] + times["ours_value_fit"] > 0
     assert 0 < times["env_step"] < times["floor"] and 0 < times["actor"] < times["floor"]
 
 
@@ -203,7 +214,7 @@ def test_plot_keeps_each_configurations_colour_in_every_panel(tmp_path, monkeypa
     """A configuration without a diagnostic (sb3-contrib logs no entropy) must not shift the others' colours."""
     from matplotlib.colors import to_hex
 
-    from sb3_pg.zoo import benchmark
+    from sb3_pg.zoo import benchmark_plots
 
     without_kl = _run("a", "CartPole-v1", 0, [10, 20, 30])
     with_kl = _run("b", "CartPole-v1", 0, [15, 25, 35])
@@ -218,8 +229,8 @@ def test_plot_keeps_each_configurations_colour_in_every_panel(tmp_path, monkeypa
         plt.close(fig)
         return path
 
-    monkeypatch.setattr(benchmark, "_save", record)
-    benchmark.plot(tmp_path, {("a", "CartPole-v1"): [without_kl], ("b", "CartPole-v1"): [with_kl]}, "timesteps", False)
+    monkeypatch.setattr(benchmark_plots, "_save", record)
+    benchmark_plots.plot(tmp_path, {("a", "CartPole-v1"): [without_kl], ("b", "CartPole-v1"): [with_kl]}, "timesteps", False)
     returns = "CartPole-v1: AverageReturn"
     assert colours[(returns, "a")] != colours[(returns, "b")]
     assert colours[("kl_divergence", "b")] == colours[(returns, "b")]

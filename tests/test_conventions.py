@@ -8,9 +8,9 @@ import pytest
 import torch as th
 
 from sb3_pg import NPG, TRPO, VanillaPG
-from sb3_pg.common.natural_gradient import flat_parameters
+from sb3_pg.common.flat import flat_parameters
 from sb3_pg.common.policy_parts import actor_parameters
-from tests.helpers import collect_one_rollout, recording_logger
+from tests.helpers import collect_one_rollout, critic_mse, recording_logger
 
 ALGOS = [VanillaPG, NPG, TRPO]
 SMALL = dict(n_steps=64, seed=0, policy_kwargs=dict(net_arch=[8]))
@@ -40,8 +40,9 @@ def test_trpo_reports_the_learning_rate_it_was_given():
 def test_default_lbfgs_fit_is_not_crippled_on_pendulum():
     # Measured with learning_rate=1e-3 applied to L-BFGS: 133k -> 121k; with the unit step: -> 26k
     model = collect_one_rollout(TRPO("MlpPolicy", "Pendulum-v1", n_steps=1024, seed=0))
-    logs = model._fit_value_function()
-    assert logs["value_loss"] < 0.5 * logs["value_loss_before"]
+    mse_before = critic_mse(model)
+    model._fit_value_function()
+    assert critic_mse(model) < 0.5 * mse_before
 
 
 def test_adam_critic_follows_its_learning_rate_schedule():

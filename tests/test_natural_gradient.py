@@ -7,17 +7,11 @@ import torch as th
 from stable_baselines3.common.policies import ActorCriticCnnPolicy, ActorCriticPolicy, MultiInputActorCriticPolicy
 from stable_baselines3.common.utils import FloatSchedule
 
-from sb3_pg.common.natural_gradient import (
-    FisherVectorProduct,
-    assign_flat_parameters,
-    backtracking_line_search,
-    conjugate_gradient,
-    flat_grad,
-    flat_parameters,
-)
+from sb3_pg.common.flat import assign_flat_parameters, flat_grad, flat_parameters
+from sb3_pg.common.natural_gradient import FisherVectorProduct, backtracking_line_search, conjugate_gradient
 from sb3_pg.common.policy_parts import actor_parameters, critic_parameters, distribution_inputs, kl_per_state, torch_distribution
 from tests.helpers import MlpTrunk
-from tests.oracles import closed_form_kl, fisher_oracle
+from tests.oracles import closed_form_kl, explicit_fisher, fisher_oracle
 
 ACTION_SPACES = {
     "categorical": (gym.spaces.Discrete(3), False),
@@ -38,12 +32,6 @@ def tiny_policy(action_space, use_sde=False, seed=0):
         if hasattr(policy, "log_std"):
             policy.log_std.add_(0.3)
     return policy
-
-
-def explicit_fisher(policy, params, obs):
-    """The Fisher matrix of ``params`` from the independent oracle (tests/oracles.py)."""
-    names = {id(p): name for name, p in policy.named_parameters()}
-    return fisher_oracle(policy, [names[id(p)] for p in params], obs)[1]
 
 
 @pytest.mark.parametrize("name", list(ACTION_SPACES))

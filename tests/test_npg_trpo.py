@@ -4,10 +4,10 @@ import pytest
 import torch as th
 
 from sb3_pg import NPG, TRPO
-from sb3_pg.common.natural_gradient import flat_parameters
+from sb3_pg.common.flat import flat_parameters
 from sb3_pg.common.policy_parts import actor_parameters
 from tests.helpers import collect_one_rollout, recording_logger
-from tests.test_natural_gradient import explicit_fisher
+from tests.oracles import explicit_fisher
 
 
 def _batch(model):
@@ -26,25 +26,36 @@ def test_npg_direction_equals_damped_fisher_solve(env_id):
     th.testing.assert_close(cg.solution, expected, atol=1e-4, rtol=1e-3)
 
 
-def test_npg_steps_alpha_k_times_natural_gradient():
-    model = NPG("MlpPolicy", "CartPole-v1", n_steps=32, seed=0, learning_rate=0.3, policy_kwargs=dict(net_arch=[4]))
+@pytest.mark.parametrize("updates_done, progress", [(0, 1.0), (2, 0.5), (5, 0.25)])
+def test_npg_step_is_the_scheduled_alpha_k_times_the_damped_fisher_solve(updates_done, progress):
+    # beta(progress) = 0.3 * progress (an SB3 schedule), harmonic over iterations with delta 2:
+    # alpha_k = 0.3 * progress / (floor(k / 2) + 1)
+    model = NPG("MlpPolicy", "CartPole-v1", n_steps=32, seed=0, learning_rate=lambda p: 0.3 * p, step_schedule="harmonic",
+                schedule_delta=2, cg_max_steps=200, cg_residual_tol=1e-14, cg_damping=0.1, policy_kwargs=dict(net_arch=[4]))
     batch = _batch(model)
-    fvp, cg = model._natural_direction(batch)
+    model._n_updates, model._current_progress_remaining = updates_done, progress
+    alpha_k = 0.3 * progress / (updates_done // 2 + 1)
+    fisher = explicit_fisher(model.policy, batch.params, batch.observations)
+    direction = th.linalg.solve(fisher + 0.1 * th.eye(len(batch.gradient)), batch.gradient)
     before = flat_parameters(batch.params)
-    model._step_along(batch, cg.solution, fvp, 0.3 / 4)
-    th.testing.assert_close(flat_parameters(batch.params), before + 0.3 / 4 * cg.solution)
+    logs = model._policy_step(batch)
+    assert logs["step_size"] == pytest.approx(alpha_k)
+    th.testing.assert_close(flat_parameters(batch.params), before + alpha_k * direction, atol=1e-5, rtol=1e-4)
 
 
 def test_npg_kl_normalised_step_has_quadratic_kl_equal_to_target():
-    model = NPG("MlpPolicy", "CartPole-v1", n_steps=64, seed=0, target_kl=0.004, policy_kwargs=dict(net_arch=[8]))
+    model = NPG("MlpPolicy", "CartPole-v1", n_steps=64, seed=0, target_kl=0.004, cg_damping=0.1, policy_kwargs=dict(net_arch=[8]))
     batch = _batch(model)
-    fvp, cg = model._natural_direction(batch)
-    logs = model._step_along(batch, cg.solution, fvp, 123.0)  # alpha_k ignored
-    step = logs["step_size"] * cg.solution
-    assert 0.5 * float(step.dot(fvp(step))) == pytest.approx(0.004, rel=1e-4)
-    # The true KL of a small step is close to its quadratic model with the undamped Fisher
-    undamped = 0.5 * float(step.dot(fvp(step)) - model.cg_damping * step.dot(step))
-    assert model._surrogate_and_kl(batch)[1] == pytest.approx(undamped, rel=0.2)
+    # The oracle's Fisher at theta_k
+    damped = explicit_fisher(model.policy, batch.params, batch.observations) + 0.1 * th.eye(len(batch.gradient))
+    before = flat_parameters(batch.params)
+    logs = model._policy_step(batch)
+    step = flat_parameters(batch.params) - before
+    # The scale makes the damped quadratic model of the KL equal target_kl (thesis eq. 4.13)
+    assert 0.5 * float(step @ damped @ step) == pytest.approx(0.004, rel=1e-3)
+    assert logs["step_size"] > 0
+    # No learning rate and no step schedule are built for the KL-normalised step
+    assert model.learning_rate is None and model.step_schedule is None and not hasattr(model, "step_size_schedule")
 
 
 @pytest.mark.parametrize("env_id", ["CartPole-v1", "Pendulum-v1"])
@@ -71,8 +82,11 @@ def test_trpo_restores_policy_when_line_search_fails():
     batch = _batch(model)
     fvp, cg = model._natural_direction(batch)
     before = [p.detach().clone() for p in batch.params]
-    logs = model._step_along(batch, -cg.solution, fvp, 1.0)  # uphill for the loss: cannot improve
+    logs = model._step_along(batch, -cg.solution, fvp)  # uphill for the loss: cannot improve
     assert logs["line_search_success"] == 0.0 and logs["step_size"] == 0.0
+    # Of the step taken, none: no improvement expected, no KL, every backtrack tried
+    assert logs["expected_improvement"] == logs["surrogate_improvement"] == logs["kl_divergence"] == 0.0
+    assert logs["line_search_backtracks"] == model.line_search_max_iter - 1
     assert all(th.equal(p, q) for p, q in zip(batch.params, before, strict=True))
 
 
@@ -96,6 +110,10 @@ def test_trpo_learning_rate_is_the_critics():
         (TRPO, dict(accept_ratio=0.0), "accept_ratio"),
         (TRPO, dict(line_search_max_iter=0), "line_search_max_iter"),
         (TRPO, dict(learning_rate=0.0), "learning_rate"),
+        (NPG, dict(fisher_sample_fraction=0.0), r"fisher_sample_fraction must be a number in \(0, 1\], got 0.0"),
+        (NPG, dict(fisher_sample_fraction=1.5), r"fisher_sample_fraction must be a number in \(0, 1\], got 1.5"),
+        (NPG, dict(target_kl=0.01, learning_rate=0.5), "target_kl=0.01 takes the KL-normalised step.*learning_rate=0.5"),
+        (NPG, dict(target_kl=0.01, step_schedule="constant"), "leave learning_rate and step_schedule unset"),
     ],
 )
 def test_bad_arguments(algo, kwargs, match):

@@ -9,8 +9,7 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import VecNormalize
 
 from sb3_pg import NPG, TRPO, VanillaPG
-from tests.test_algorithms import DummyMultiEnv
-from tests.test_policies import SideEnv
+from tests.helpers import DummyMultiEnv, SideEnv
 
 
 class Recorder(BaseCallback):

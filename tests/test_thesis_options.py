@@ -20,14 +20,17 @@ class RecordingEnv(gym.Env):
 
     def __init__(self):
         self.received = []
+        self.returned = []  # every observation it returned
 
     def reset(self, seed=None, options=None):
         super().reset(seed=seed)
-        return self.np_random.uniform(-1, 1, 2).astype(np.float32), {}
+        self.returned.append(self.np_random.uniform(-1, 1, 2).astype(np.float32))
+        return self.returned[-1], {}
 
     def step(self, action):
         self.received.append(np.array(action, copy=True))
-        return self.np_random.uniform(-1, 1, 2).astype(np.float32), 1.0, False, False, {}
+        self.returned.append(self.np_random.uniform(-1, 1, 2).astype(np.float32))
+        return self.returned[-1], 1.0, False, False, {}
 
 
 def _env(length=5):
@@ -64,23 +67,46 @@ def _monte_carlo_returns(length, gamma):
 def test_time_limits_as_terminal(bootstrap, episodes):
     gamma, length = 0.9, 5
     kwargs = dict(batch_episodes=4) if episodes else dict(n_steps=4 * length)
-    model = collect_one_rollout(VanillaPG("MlpPolicy", _env(length), seed=0, gamma=gamma, gae_lambda=1.0,
+    env = _env(length)
+    model = collect_one_rollout(VanillaPG("MlpPolicy", env, seed=0, gamma=gamma, gae_lambda=1.0,
                                           bootstrap_time_limits=bootstrap, policy_kwargs=dict(net_arch=[8]), **kwargs))
     returns = model.rollout_buffer.returns.reshape(-1)
-    monte_carlo = np.tile(_monte_carlo_returns(length, gamma), 4)
-    assert len(returns) == len(monte_carlo)
+    expected = np.tile(_monte_carlo_returns(length, gamma), 4)
     if bootstrap:
-        # SB3's bootstrap adds gamma * V(s_T) (a random critic: not 0) after each cut episode
-        assert not np.allclose(returns, monte_carlo, atol=1e-3)
-    else:
-        # A time limit is terminal: the plain discounted Monte-Carlo return
-        np.testing.assert_allclose(returns, monte_carlo, rtol=1e-5)
+        # SB3's bootstrap: gamma * V(s_T) added to each cut episode's last reward, so R_t gains
+        # gamma^(T - t) V(s_T); s_T is the observation the env returned at its episode's last step
+        # (each episode: a reset and `length` steps), V is SB3's own critic
+        terminal = np.stack(env.envs[0].unwrapped.returned)[length :: length + 1][:4]
+        with th.no_grad():
+            values = model.policy.predict_values(th.as_tensor(terminal)).flatten().numpy()
+        discount = gamma ** np.arange(length, 0, -1)
+        expected = expected + (discount[None, :] * values[:, None]).reshape(-1)
+    np.testing.assert_allclose(returns, expected, rtol=1e-5, atol=1e-6)
 
 
-def test_thesis_options_need_the_batched_rollout():
+@pytest.mark.parametrize("episodes", [False, True], ids=["sb3_rollout", "episode_batches"])
+def test_thesis_options_need_the_batched_rollout_or_episode_batches(episodes):
+    # SB3's collect_rollouts always clips and bootstraps; the episode collector applies both options
     for kwargs in (dict(clip_actions=False), dict(bootstrap_time_limits=False)):
-        with pytest.raises(ValueError, match="batched rollout"):
-            TRPO("MlpPolicy", "Pendulum-v1", batched_rollout=False, **kwargs)
+        if episodes:
+            model = TRPO("MlpPolicy", "Pendulum-v1", batched_rollout=False, batch_episodes=2, **kwargs)
+            assert not model.clip_actions or not model.bootstrap_time_limits
+        else:
+            with pytest.raises(ValueError, match="needs the batched rollout or batch_episodes"):
+                TRPO("MlpPolicy", "Pendulum-v1", batched_rollout=False, **kwargs)
+
+
+def test_raw_actions_and_terminal_time_limits_in_episode_batches_with_sb3_sampling():
+    gamma, length = 0.9, 5
+    env = _env(length)
+    model = collect_one_rollout(VanillaPG("MlpPolicy", env, seed=0, gamma=gamma, gae_lambda=1.0, batch_episodes=4,
+                                          batched_rollout=False, clip_actions=False, bootstrap_time_limits=False,
+                                          policy_kwargs=_wide_policy()))
+    received = np.concatenate(env.envs[0].unwrapped.received).reshape(-1)
+    np.testing.assert_array_equal(received, model.rollout_buffer.actions.reshape(-1))
+    assert np.abs(received).max() > 1.0  # unclipped
+    np.testing.assert_allclose(model.rollout_buffer.returns.reshape(-1), np.tile(_monte_carlo_returns(length, gamma), 4),
+                               rtol=1e-5)
 
 
 @pytest.mark.parametrize("algo", [NPG, TRPO])
@@ -88,12 +114,17 @@ def test_fisher_products_on_a_random_fraction_of_the_batch(algo):
     model = collect_one_rollout(algo("MlpPolicy", "CartPole-v1", n_steps=100, seed=0, fisher_sample_fraction=0.4,
                                      cg_damping=0.0, policy_kwargs=dict(net_arch=[4])))
     batch = model._policy_batch(next(model.rollout_buffer.get(batch_size=None)))[0]
-    th.manual_seed(11)
+    # The states the model chose (a spy around its own selection, which it still runs)
+    chosen_states = []
+    select = model._fisher_states
+    model._fisher_states = lambda obs: chosen_states.append(select(obs)) or chosen_states[-1]
     fvp, _ = model._natural_direction(batch)
-    th.manual_seed(11)
-    chosen = th.randperm(100)[:40]
+    (states,) = chosen_states
+    # 40 distinct rows of the batch
+    rows = [int(th.nonzero((batch.observations == state).all(dim=1))[0]) for state in states]
+    assert len(states) == 40 and len(set(rows)) == 40
     names = {id(p): name for name, p in model.policy.named_parameters()}
-    _, fisher = fisher_oracle(model.policy, [names[id(p)] for p in batch.params], batch.observations[chosen])
+    _, fisher = fisher_oracle(model.policy, [names[id(p)] for p in batch.params], states)
     _, full = fisher_oracle(model.policy, [names[id(p)] for p in batch.params], batch.observations)
     columns = th.stack([fvp(e) for e in th.eye(fisher.shape[0])], dim=1)
     th.testing.assert_close(columns, fisher, atol=1e-5, rtol=1e-4)
@@ -110,7 +141,7 @@ def test_bad_fisher_sample_fraction(kwargs):
 @pytest.mark.parametrize("value_fitter", ["lbfgs", "adam"])
 @pytest.mark.parametrize("mixing", [0.0, 0.1])
 def test_value_target_mixing_fits_the_critic_to_the_mixed_target(monkeypatch, value_fitter, mixing):
-    import sb3_pg.common.policy_gradient as module
+    import sb3_pg.common.critic as module
 
     captured = {}
     name = "fit_full_batch_lbfgs" if value_fitter == "lbfgs" else "fit_minibatch_adam"

@@ -5,8 +5,8 @@ import torch.nn.functional as F
 from gymnasium import spaces
 from stable_baselines3.common.policies import ActorCriticPolicy
 
+from sb3_pg.common.critic import fit_minibatch_adam, make_adam
 from sb3_pg.common.policy_parts import critic_parameters
-from sb3_pg.common.value_fitting import fit_minibatch_adam, make_adam
 
 
 def _policy(seed: int) -> ActorCriticPolicy:
@@ -42,7 +42,17 @@ def test_minibatch_adam_is_epochs_of_shuffled_minibatches_with_adam():
         assert th.equal(mine, theirs)
 
 
-def test_make_adam_is_fused_on_cpu_from_torch_2_4():
-    optimizer = make_adam([th.nn.Parameter(th.zeros(3))], lr=0.1)
-    major, minor = (int(part) for part in th.__version__.split(".")[:2])
-    assert optimizer.defaults["fused"] is ((major, minor) >= (2, 4))
+def test_make_adam_steps_as_torch_adam():
+    # Fused or not (as this torch build allows), the same updates as torch's plain Adam
+    th.manual_seed(0)
+    start, target = th.randn(5), th.randn(5)
+    ours, plain = th.nn.Parameter(start.clone()), th.nn.Parameter(start.clone())
+    optimizers = [make_adam([ours], lr=0.1), th.optim.Adam([plain], lr=0.1)]
+    assert isinstance(optimizers[0], th.optim.Adam) and optimizers[0].param_groups[0]["lr"] == 0.1
+    for _ in range(5):
+        for param, optimizer in zip((ours, plain), optimizers, strict=True):
+            optimizer.zero_grad()
+            ((param - target) ** 2).sum().backward()
+            optimizer.step()
+    th.testing.assert_close(ours.detach(), plain.detach(), atol=1e-6, rtol=1e-5)
+    assert not th.equal(ours.detach(), start)

@@ -6,7 +6,7 @@ import torch as th
 from stable_baselines3.common.env_util import make_vec_env
 
 from sb3_pg import VanillaPG
-from sb3_pg.common.natural_gradient import flat_parameters
+from sb3_pg.common.flat import flat_parameters
 from sb3_pg.common.policy_parts import actor_parameters
 from tests.helpers import collect_one_rollout
 
@@ -35,7 +35,7 @@ def test_sgd_step_moves_actor_by_learning_rate_times_gradient():
     data = next(model.rollout_buffer.get(batch_size=None))
     batch, _ = model._policy_batch(data)
     before = flat_parameters(batch.params)
-    model._policy_step(batch, 0.05)
+    assert model._policy_step(batch) == {"step_size": 0.05}
     th.testing.assert_close(flat_parameters(batch.params), before + 0.05 * batch.gradient)
 
 
@@ -47,6 +47,7 @@ def test_episode_batch_holds_exactly_m_whole_episodes(n_envs, m):
     for _ in range(2):  # the second batch starts after envs were left mid-episode
         n_seen = len(model.ep_info_buffer)
         steps_before = model.num_timesteps
+        env_steps_before = sum(env.env_method("get_total_steps"))  # the Monitors' own count
         assert model.collect_rollouts(env, model._init_callback(None), model.rollout_buffer, model.n_steps)
         buffer = model.rollout_buffer
         starts = buffer.episode_starts.flatten().astype(bool)
@@ -56,9 +57,10 @@ def test_episode_batch_holds_exactly_m_whole_episodes(n_envs, m):
         recorded = [ep["l"] for ep in list(model.ep_info_buffer)[n_seen:]]
         assert sorted(lengths.tolist()) == sorted(recorded)
         assert buffer.buffer_size == sum(recorded)
-        # num_timesteps counts every env step, discarded ones included
-        assert model.num_timesteps - steps_before >= buffer.buffer_size
-        assert (model.num_timesteps - steps_before) % n_envs == 0
+        # num_timesteps counts every env step, discarded ones included, and the discarded ones are logged
+        env_steps = sum(env.env_method("get_total_steps")) - env_steps_before
+        assert model.num_timesteps - steps_before == env_steps
+        assert model.logger.name_to_value["rollout/discarded_steps"] == env_steps - buffer.buffer_size
         model.train()
 
 

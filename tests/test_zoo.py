@@ -112,8 +112,13 @@ def test_sampler_and_converter_agree_and_build_a_model(sampler, algo_class):
     sampled = sampler(trial, 1, 1, {})
     assert convert_params(trial.params) == sampled
     model = algo_class("MlpPolicy", "CartPole-v1", **{**sampled, "n_steps": 32})
-    model.learn(32)
-    assert model.num_timesteps == 32
+    # Every sampled value is what the model runs with
+    for key, value in sampled.items():
+        if key == "policy_kwargs":
+            assert model.policy.net_arch == value["net_arch"] and model.policy.activation_fn is value["activation_fn"]
+        elif key != "n_steps":
+            assert getattr(model, key) == value, key
+    assert {"gamma", "gae_lambda", "policy_kwargs", "n_critic_updates"} <= set(sampled)
 
 
 def yaml_entries():

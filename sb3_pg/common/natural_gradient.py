@@ -1,6 +1,6 @@
 """
-Natural-gradient maths shared by NPG and TRPO (thesis chapters 3 and 4): flat gradients,
-Fisher-vector products, conjugate gradient and the backtracking line search of Algorithm 4.
+Natural-gradient maths shared by NPG and TRPO (thesis chapters 3 and 4): Fisher-vector
+products, conjugate gradient and the backtracking line search of Algorithm 4.
 """
 
 import math
@@ -13,49 +13,8 @@ from stable_baselines3.common.type_aliases import PyTorchObs
 from torch import nn
 from torch.func import functional_call, jvp, vjp
 
+from sb3_pg.common.flat import assign_flat_parameters, flat_parameters
 from sb3_pg.common.policy_parts import ActorModule, kl_per_state, torch_distribution
-
-
-def flat_grad(output: th.Tensor, params: Sequence[nn.Parameter], retain_graph: bool = False) -> th.Tensor:
-    """
-    Gradient of a scalar with respect to ``params``, flattened into one vector.
-
-    One ``autograd.grad`` call over all parameters (a loop per parameter is slower and gives
-    the same result). Parameters the output does not depend on get zeros.
-
-    :param output: Scalar tensor
-    :param params: Parameters to differentiate with respect to
-    :param retain_graph: Keep the graph for another backward pass
-    :return: Flat gradient
-    """
-    grads = th.autograd.grad(output, list(params), retain_graph=retain_graph, allow_unused=True)
-    return th.cat([(th.zeros_like(p) if g is None else g).reshape(-1) for p, g in zip(params, grads, strict=True)])
-
-
-def flat_parameters(params: Sequence[nn.Parameter]) -> th.Tensor:
-    """
-    :param params: Parameters
-    :return: A detached copy of the parameters, flattened into one vector
-    """
-    return th.cat([p.detach().reshape(-1) for p in params]).clone()
-
-
-@th.no_grad()
-def assign_flat_parameters(params: Sequence[nn.Parameter], flat: th.Tensor) -> None:
-    """
-    Write a flat vector into ``params`` in place (``copy_``, so optimizers and views stay valid).
-
-    :param params: Parameters to overwrite
-    :param flat: Flat vector with as many elements as ``params`` together
-    """
-    n_params = sum(p.numel() for p in params)
-    if n_params != flat.numel():
-        raise ValueError(f"flat vector has {flat.numel()} elements, the parameters {n_params}")
-    offset = 0
-    for param in params:
-        n = param.numel()
-        param.copy_(flat[offset : offset + n].view_as(param))
-        offset += n
 
 
 @dataclass
@@ -183,10 +142,14 @@ class FisherVectorProduct:
 
 @dataclass
 class LineSearchResult:
-    """Outcome of :func:`backtracking_line_search`."""
+    """
+    Outcome of :func:`backtracking_line_search`: the step taken and what it changed. When no
+    step was accepted the step taken is zero, and so are its improvements and its KL.
+    """
 
     step: th.Tensor
     accepted: bool
+    #: Shrinks applied to the full step before the accepted one (all ``max_iter - 1`` tried when none was)
     backtracks: int
     improvement: float
     expected_improvement: float
@@ -232,16 +195,14 @@ def backtracking_line_search(
     """
     original = flat_parameters(params)
     fraction = 1.0
-    last_improvement, last_expected, last_kl = 0.0, 0.0, 0.0
     for i in range(max_iter):
         step = fraction * full_step
         assign_flat_parameters(params, original + step)
         improvement, kl = evaluate()
         expected = float(gradient.dot(step))
-        last_improvement, last_expected, last_kl = improvement, expected, kl
         finite = math.isfinite(improvement) and math.isfinite(kl)
         if finite and kl <= max_kl and improvement >= accept_ratio * expected:
             return LineSearchResult(step, True, i, improvement, expected, kl)
         fraction *= shrinking_factor
     assign_flat_parameters(params, original)
-    return LineSearchResult(th.zeros_like(full_step), False, max_iter, last_improvement, last_expected, last_kl)
+    return LineSearchResult(th.zeros_like(full_step), False, max_iter - 1, 0.0, 0.0, 0.0)

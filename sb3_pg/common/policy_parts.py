@@ -16,6 +16,8 @@ from stable_baselines3.common.torch_layers import MlpExtractor
 from stable_baselines3.common.type_aliases import PyTorchObs
 from torch import nn
 
+from sb3_pg.common.arguments import InvalidArgumentError
+
 
 def _unique_parameters(modules: Sequence[nn.Module | nn.Parameter], exclude: set[int] | None = None) -> list[nn.Parameter]:
     seen = set() if exclude is None else set(exclude)
@@ -124,10 +126,10 @@ def widen_critic_input(policy: ActorCriticPolicy, n_extra_inputs: int) -> None:
 
     :param policy: An ``ActorCriticPolicy`` with SB3's ``MlpExtractor``
     :param n_extra_inputs: How many inputs to add
-    :raises ValueError: for another ``mlp_extractor`` (a custom ``_build_mlp_extractor``)
+    :raises InvalidArgumentError: for another ``mlp_extractor`` (a custom ``_build_mlp_extractor``)
     """
     if type(policy.mlp_extractor) is not MlpExtractor:
-        raise ValueError(
+        raise InvalidArgumentError(
             f"a critic with extra inputs is built from SB3's MlpExtractor; this policy's mlp_extractor is a "
             f"{type(policy.mlp_extractor).__name__}"
         )

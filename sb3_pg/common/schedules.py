@@ -3,9 +3,12 @@
 from stable_baselines3.common.type_aliases import Schedule
 from stable_baselines3.common.utils import FloatSchedule
 
-from sb3_pg.common.validation import check_positive_int
+from sb3_pg.common.arguments import check_step_schedule
 
-STEP_SCHEDULES = ("constant", "harmonic")
+
+def as_schedule(value: float | Schedule) -> FloatSchedule:
+    """:return: SB3's schedule of a rate given as a number (Python or numpy) or a schedule"""
+    return FloatSchedule(value if callable(value) else float(value))
 
 
 def harmonic_factor(iteration: int, delta: int) -> float:
@@ -35,11 +38,8 @@ class StepSizeSchedule:
     """
 
     def __init__(self, learning_rate: float | Schedule, step_schedule: str = "constant", schedule_delta: int = 1):
-        validate_step_size("learning_rate", learning_rate)
-        if step_schedule not in STEP_SCHEDULES:
-            raise ValueError(f"step_schedule must be one of {STEP_SCHEDULES}, got {step_schedule!r}")
-        check_positive_int("schedule_delta", schedule_delta)
-        self.base = FloatSchedule(learning_rate)
+        check_step_schedule(learning_rate, step_schedule, schedule_delta)
+        self.base = as_schedule(learning_rate)
         self.step_schedule = step_schedule
         self.schedule_delta = schedule_delta
 
@@ -49,18 +49,3 @@ class StepSizeSchedule:
 
     def __repr__(self) -> str:
         return f"StepSizeSchedule({self.base!r}, {self.step_schedule!r}, schedule_delta={self.schedule_delta})"
-
-
-def validate_step_size(name: str, value: float | Schedule) -> None:
-    """
-    :param name: Argument name, for the error message
-    :param value: A positive finite number, or a callable schedule
-    :raises ValueError: if ``value`` is a number that is not positive and finite
-    :raises TypeError: if ``value`` is neither a number nor callable
-    """
-    if callable(value):
-        return
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise TypeError(f"{name} must be a positive float or a schedule (callable), got {value!r}")
-    if not 0 < value < float("inf"):
-        raise ValueError(f"{name} must be positive and finite, got {value!r}")

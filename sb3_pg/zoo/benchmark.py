@@ -45,6 +45,14 @@ from sb3_pg.zoo.config import EXPERIMENTS, UsageError
 THESIS_THRESHOLDS = {"CartPole-v0": 195.0, "MountainCarContinuous-v0": 90.0, "LunarLanderContinuous-v3": 200.0,
                      "BipedalWalker-v3": 300.0, "HalfCheetah-v5": 3000.0, "Ant-v5": 2500.0}
 DIAGNOSTICS = ["train/entropy", "train/explained_variance", "train/kl_divergence", "train/improvement_ratio"]
+#: Where a library logs the mean KL of an update, where not as ours (``train/kl_divergence``, summed over
+#: action dimensions): sb3-contrib's TRPO logs the mean over action dimensions of the per-dimension KL
+KL_KEYS = {"trpo": "train/kl_divergence_loss"}
+
+
+def kl_key(algo: str) -> str:
+    """:return: the progress column of the mean KL of each update, as ``algo``'s library logs it"""
+    return KL_KEYS.get(algo, "train/kl_divergence")
 
 
 # Ours, for an env whose spec has none: Walker2d-v5, a return that sb3-contrib's and Tianshou's
@@ -254,8 +262,8 @@ def summarize(out: Path, runs: dict[tuple[str, str], list[dict]]) -> list[dict]:
         evaluations = np.array([r["evaluation"]["mean_return"] if "evaluation" in r else math.nan for r in results])
         eval_mean, eval_se = _mean_se(evaluations)
         with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)  # sb3-contrib logs no entropy
-            kl = float(np.nanmean([np.nanmean(series(r["progress"], "train/kl_divergence")) for r in results]))
+            warnings.simplefilter("ignore", RuntimeWarning)  # a run with no KL logged
+            kl = float(np.nanmean([np.nanmean(series(r["progress"], kl_key(r["algo"]))) for r in results]))
         solved = [not math.isnan(r) for r in reached]
         rows.append(dict(
             label=label, env=env, seeds=len(results), final_return_mean=final_mean, final_return_se=final_se,
@@ -277,7 +285,8 @@ def summarize(out: Path, runs: dict[tuple[str, str], list[dict]]) -> list[dict]:
     eval_header = " deterministic evaluation (mean +- s.e.) | evaluation per seed |" if evaluated else ""
     lines = [f"# Benchmark summary: {out.name}", "",
              "| configuration | env | seeds | final AverageReturn (mean +- s.e.) | per seed | solved (threshold) "
-             "| timesteps to solve (mean of solved) | timesteps | wall time per run (s) | FPS | mean KL per update "
+             "| timesteps to solve (mean of solved) | timesteps | wall time per run (s) | FPS "
+             "| mean KL per update (as logged; sb3-contrib: per action dimension) "
              "| iterations to solve, per seed |" + eval_header,
              "|---|---|---|---|---|---|---|---|---|---|---|---|" + ("---|---|" if evaluated else "")]
     for r in rows:
@@ -292,81 +301,6 @@ def summarize(out: Path, runs: dict[tuple[str, str], list[dict]]) -> list[dict]:
                         if evaluated else ""))
     (out / "summary.md").write_text("\n".join(lines) + "\n")
     return rows
-
-
-def _curve_matrix(results: list[dict], key: str, x_axis: str) -> tuple[np.ndarray, np.ndarray]:
-    # Seeds on one x grid: iterations are shared as they are; timesteps are interpolated
-    if x_axis == "iterations":
-        n = min(len(series(r["progress"], key)) for r in results)
-        return np.arange(1, n + 1), np.array([series(r["progress"], key)[:n] for r in results])
-    end = min(series(r["progress"], "time/total_timesteps")[-1] for r in results)
-    grid = np.linspace(0, end, 200)
-    ys = []
-    for r in results:
-        x, y = series(r["progress"], "time/total_timesteps"), series(r["progress"], key)
-        ok = ~np.isnan(y)
-        ys.append(np.interp(grid, x[ok], y[ok], left=np.nan) if ok.any() else np.full_like(grid, np.nan))
-    return grid, np.array(ys)
-
-
-def plot(out: Path, runs: dict[tuple[str, str], list[dict]], x_axis: str, per_seed: bool) -> list[Path]:
-    """Mean +- 1 standard error over seeds, one line per configuration; per-seed panels if asked."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    written = []
-    for env in sorted({env for _, env in runs}):
-        labelled = [(label, results) for (label, e), results in runs.items() if e == env]
-        keys = ["rollout/ep_rew_mean"] + [k for k in DIAGNOSTICS if any(k in r["progress"] for _, rs in labelled for r in rs)]
-        n_cols = min(3, len(keys))
-        n_rows = math.ceil(len(keys) / n_cols)
-        fig, axes = plt.subplots(n_rows, n_cols, figsize=(5.0 * n_cols, 3.8 * n_rows), squeeze=False)
-        for ax in axes.flat[len(keys):]:
-            ax.axis("off")
-        # More axes than keys: the spare ones were switched off above
-        for ax, key in zip(axes.flat, keys, strict=False):
-            # One colour per configuration in every panel, also where a configuration lacks a key
-            for index, (label, results) in enumerate(labelled):
-                usable = [r for r in results if key in r["progress"]]
-                if not usable:
-                    continue
-                x, ys = _curve_matrix(usable, key, x_axis)
-                counts = np.sum(~np.isnan(ys), axis=0)
-                with warnings.catch_warnings():
-                    warnings.simplefilter("ignore", RuntimeWarning)  # iterations no seed has a value for yet
-                    mean = np.where(counts == len(ys), np.nanmean(ys, axis=0), np.nan)  # only where every seed has one
-                    se = np.nanstd(ys, axis=0, ddof=1) / np.sqrt(counts) if len(ys) > 1 else 0 * mean
-                colour = f"C{index % 10}"
-                ax.plot(x, mean, color=colour, label=f"{label} ({len(usable)})")
-                ax.fill_between(x, mean - se, mean + se, color=colour, alpha=0.25)
-            threshold = solved_threshold(env)
-            if key == "rollout/ep_rew_mean" and threshold is not None:
-                ax.axhline(threshold, color="grey", linestyle=":", linewidth=1)
-            ax.set_title(key.split("/")[1] if key != "rollout/ep_rew_mean" else f"{env}: AverageReturn", fontsize=9)
-            ax.set_xlabel(x_axis)
-        axes[0][0].legend(fontsize=7)
-        written.append(_save(plt, fig, out / f"{env}_{x_axis}.png"))
-        if per_seed:
-            fig, axes = plt.subplots(1, len(labelled), figsize=(4.2 * len(labelled), 3.4), squeeze=False, sharey=True)
-            for ax, (label, results) in zip(axes[0], labelled, strict=True):
-                for r in sorted(results, key=lambda r: r["seed"]):
-                    x, ys = _curve_matrix([r], "rollout/ep_rew_mean", x_axis)
-                    ax.plot(x, ys[0], linewidth=1, label=f"seed {r['seed']}")
-                ax.set_title(label, fontsize=8)
-                ax.set_xlabel(x_axis)
-            axes[0][0].set_ylabel("AverageReturn")
-            axes[0][0].legend(fontsize=6)
-            written.append(_save(plt, fig, out / f"{env}_{x_axis}_per_seed.png"))
-    return written
-
-
-def _save(plt, fig, path: Path) -> Path:
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
 
 
 def main(argv: list[str]) -> None:
@@ -415,6 +349,8 @@ def main(argv: list[str]) -> None:
     if not runs:
         raise UsageError(f"no finished runs under {args.out}")
     summarize(args.out, runs)
+    from sb3_pg.zoo.benchmark_plots import plot  # matplotlib: only here
+
     for path in plot(args.out, runs, args.x_axis, args.per_seed):
         print("wrote", path)
     print((args.out / "summary.md").read_text())

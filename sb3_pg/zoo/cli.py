@@ -108,16 +108,31 @@ def train(argv: list[str]) -> None:
     _run_with_argv("train", zoo_argv, rl_zoo3.train.train)
 
 
+def _model_path_or_usage_error(get_model_path: Callable[..., tuple[str, str, str]]) -> Callable[..., tuple[str, str, str]]:
+    """rl_zoo3's model lookup, whose "folder was not found" / "no model found" become a :class:`UsageError`."""
+
+    def lookup(*args, **kwargs) -> tuple[str, str, str]:
+        try:
+            return get_model_path(*args, **kwargs)
+        except (ValueError, AssertionError) as error:
+            raise UsageError(str(error) or type(error).__name__) from error
+
+    return lookup
+
+
 def enjoy(argv: list[str]) -> None:
     """rl_zoo3's ``enjoy``: load a trained agent from the log folder and run it."""
-    from rl_zoo3.enjoy import enjoy as zoo_enjoy
+    import rl_zoo3.enjoy
 
     known, _ = _pre_parser().parse_known_args(argv)
     _check_algo(known.algo)
+    # Only the lookup of the agent is bad input; an error after it (loading, running) is not
+    original = rl_zoo3.enjoy.get_model_path
+    rl_zoo3.enjoy.get_model_path = _model_path_or_usage_error(original)
     try:
-        _run_with_argv("enjoy", argv, zoo_enjoy)
-    except (ValueError, AssertionError) as error:  # rl_zoo3's "no trained agent found" and alike
-        raise UsageError(str(error) or type(error).__name__) from error
+        _run_with_argv("enjoy", argv, rl_zoo3.enjoy.enjoy)
+    finally:
+        rl_zoo3.enjoy.get_model_path = original
 
 
 def _module_command(module: str) -> Callable[[list[str]], None]:

@@ -10,8 +10,12 @@ from rl_zoo3.utils import ALGOS
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.logger import Logger, make_output_format
 
+from sb3_pg.common.arguments import InvalidArgumentError, InvalidArgumentTypeError
 from sb3_pg.zoo import ZOO_ALGOS
 from sb3_pg.zoo.config import UsageError, check_hyperparameters, default_config
+
+#: What a run's setup raises for bad input rather than for a bug
+BAD_INPUT = (UsageError, InvalidArgumentError, InvalidArgumentTypeError, DependencyNotInstalled)
 
 
 class SB3PGExperimentManager(ExperimentManager):
@@ -22,8 +26,9 @@ class SB3PGExperimentManager(ExperimentManager):
       would look inside its own package);
     - every hyperparameter key, from the YAML, ``-params`` or an Optuna trial, is checked against
       the algorithm's arguments before anything is built;
-    - a ``ValueError`` or ``TypeError`` while setting up (a bad value, a wrong type) removes the
-      run folder it had started and becomes a :class:`UsageError`.
+    - an error while setting up removes the run folder it had started; bad input (an argument
+      an algorithm refuses, a missing optional dependency) becomes a :class:`UsageError`, and
+      anything else (a bug) goes on with its traceback.
 
     With ``progress_csv``, every logged value (``train/...``, ``rollout/...``, ``time/...``) is
     also written, once per iteration, to ``progress.csv`` in the run folder.
@@ -68,7 +73,9 @@ class SB3PGExperimentManager(ExperimentManager):
     def read_hyperparameters(self) -> tuple[dict[str, Any], dict[str, Any]]:
         try:
             hyperparams, saved_hyperparams = super().read_hyperparameters()
-        except ValueError as error:  # no entry for this env in the YAML
+        except ValueError as error:
+            if not str(error).startswith("Hyperparameters not found"):  # rl_zoo3's: no entry for this env
+                raise
             raise UsageError(str(error)) from error
         from_params = self.custom_hyperparams or {}
         from_config = {key: value for key, value in hyperparams.items() if key not in from_params}
@@ -80,10 +87,10 @@ class SB3PGExperimentManager(ExperimentManager):
         created = _first_missing(Path(self.save_path))
         try:
             return super().setup_experiment()
-        except (ValueError, TypeError, UsageError, DependencyNotInstalled) as error:
+        except Exception as error:
             if created is not None and created.exists():
                 shutil.rmtree(created)
-            if isinstance(error, UsageError):
+            if isinstance(error, UsageError) or not isinstance(error, BAD_INPUT):
                 raise
             if isinstance(error, DependencyNotInstalled):  # e.g. Box2D or MuJoCo missing
                 extra = "mujoco" if "mujoco" in str(error).lower() else "box2d"

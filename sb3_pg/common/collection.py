@@ -1,0 +1,291 @@
+"""
+The two rollout collectors of sb3-pg's algorithms, as mixins of SB3's ``OnPolicyAlgorithm`` (so
+that callbacks see ``self`` and SB3's local names): the batched rollout of ``n_steps`` per env,
+and batches of whole episodes (thesis Algorithm 1). Both sample each step's action with the
+actor alone and compute values and log-probabilities for the whole batch after the last step.
+"""
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.buffers import RolloutBuffer
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
+from stable_baselines3.common.policies import ActorCriticPolicy
+from stable_baselines3.common.utils import obs_as_tensor
+from stable_baselines3.common.vec_env import VecEnv
+
+from sb3_pg.common.episode_clock import EpisodeClock
+from sb3_pg.common.rollout import (
+    ActionSampler,
+    add_transition,
+    cut_by_time_limit,
+    env_actions,
+    fill_values_and_log_probs,
+    predict_values,
+    stack_observations,
+)
+
+
+def add_timeout_bootstraps(
+    policy: ActorCriticPolicy,
+    rewards: np.ndarray,
+    index: Any,
+    terminal_observations: list[Any],
+    time_feature: np.ndarray | None,
+    gamma: float,
+) -> None:
+    """
+    SB3's bootstrap where a time limit cut an episode, ``r += gamma * V(s_T)``, for all such
+    episodes of a batch with one pass of the critic.
+
+    :param policy: The policy whose critic gives ``V``
+    :param rewards: The batch's rewards, changed in place
+    :param index: Where in ``rewards`` each cut episode's last reward is (a numpy index)
+    :param terminal_observations: Each cut episode's ``s_T``, in the order of ``index``
+    :param time_feature: ``t / T`` of each ``s_T``, for a critic that reads it; else ``None``
+    :param gamma: Discount factor
+    """
+    values = predict_values(policy, stack_observations(terminal_observations), policy.device, time_feature)
+    rewards[index] += gamma * values.cpu().numpy()
+
+
+class BatchedRolloutMixin(OnPolicyAlgorithm):
+    """``n_steps`` per env with the actor alone each step (:meth:`_collect_batched`)."""
+
+    clip_actions: bool
+    bootstrap_time_limits: bool
+    episode_clock: EpisodeClock
+
+    def _collect_batched(self, env: VecEnv, callback: BaseCallback, rollout_buffer: RolloutBuffer, n_rollout_steps: int) -> bool:
+        """
+        SB3's ``collect_rollouts`` with the per-step work cut to the actor: each step samples
+        the action with the actor alone (the same random numbers as ``policy(obs)``); after the
+        last step, one pass over the batch computes the values and log-probabilities, and one
+        more the values of the observations that ended in a time limit (SB3's bootstrap
+        ``r += gamma V(s_T)``) and of the last observation. The buffer, ``num_timesteps``,
+        ``ep_info_buffer``, ``_last_obs`` and ``_last_episode_starts`` end as SB3's would; callbacks
+        see the same ``locals``, except that ``values`` and ``log_probs`` are ``None`` during the
+        steps (and ``terminal_value`` stays ``None``); at ``on_rollout_end`` they are, as in SB3,
+        the last observation's values and the last step's log-probabilities.
+        """
+        assert self._last_obs is not None, "No previous observation was provided"
+        self.policy.set_training_mode(False)
+        n_steps = 0
+        rollout_buffer.reset()
+        if self.use_sde:
+            self.policy.reset_noise(env.num_envs)
+        callback.on_rollout_start()
+        sampler = ActionSampler(self.policy)
+        # Computed for the whole batch after the last step
+        values = log_probs = None
+        # (buffer row, env index, terminal observation, its step in the episode) of each episode cut by a time limit
+        timeouts: list[tuple[int, int, Any, int]] = []
+        clock = self.episode_clock
+        clock.start(self._last_episode_starts)
+        while n_steps < n_rollout_steps:
+            if self.use_sde and self.sde_sample_freq > 0 and n_steps % self.sde_sample_freq == 0:
+                self.policy.reset_noise(env.num_envs)
+            obs_tensor = obs_as_tensor(self._last_obs, self.device)  # type: ignore[arg-type]
+            actions = sampler(obs_tensor).cpu().numpy()
+            clipped_actions = env_actions(self.policy, self.action_space, actions, clip=self.clip_actions)
+            new_obs, rewards, dones, infos = env.step(clipped_actions)
+            self.num_timesteps += env.num_envs
+            callback.update_locals(locals())
+            if not callback.on_step():
+                return False
+            self._update_info_buffer(infos, dones)
+            n_steps += 1
+            if isinstance(self.action_space, spaces.Discrete):
+                actions = actions.reshape(-1, 1)
+            for idx, done in enumerate(dones):
+                if self.bootstrap_time_limits and done and cut_by_time_limit(infos[idx]):
+                    terminal_obs = infos[idx]["terminal_observation"]
+                    terminal_value = None  # computed in batch with the others, after the last step
+                    timeouts.append((rollout_buffer.pos, idx, terminal_obs, int(clock.steps[idx]) + 1))
+            if clock.time_limit is not None:
+                rollout_buffer.time_features[rollout_buffer.pos] = clock.time()  # type: ignore[attr-defined]
+            add_transition(rollout_buffer, self._last_obs, actions, rewards, self._last_episode_starts)  # type: ignore[arg-type]
+            self._last_obs = new_obs  # type: ignore[assignment]
+            self._last_episode_starts = dones
+            clock.tick(dones)
+
+        fill_values_and_log_probs(self.policy, rollout_buffer, self.action_space)
+        if timeouts:
+            rows, envs, terminal, terminal_steps = zip(*timeouts, strict=True)
+            add_timeout_bootstraps(self.policy, rollout_buffer.rewards, (list(rows), list(envs)), list(terminal),
+                                   clock.time(np.array(terminal_steps)), self.gamma)
+        values = predict_values(self.policy, new_obs, self.device, clock.time())  # type: ignore[arg-type]
+        log_probs = th.as_tensor(rollout_buffer.log_probs[-1])
+        rollout_buffer.compute_returns_and_advantage(last_values=values, dones=dones)
+        callback.update_locals(locals())
+        callback.on_rollout_end()
+        return True
+
+
+@dataclass
+class EpisodeSteps:
+    """What an episode batch's rollout records at each step, for all envs at once."""
+
+    observations: list[Any] = field(default_factory=list)
+    actions: list[np.ndarray] = field(default_factory=list)
+    rewards: list[np.ndarray] = field(default_factory=list)
+    dones: list[np.ndarray] = field(default_factory=list)
+    #: Whether each env's step belongs to an episode the batch counts
+    kept: list[np.ndarray] = field(default_factory=list)
+    #: Each env's observation's step within its episode
+    episode_steps: list[np.ndarray] = field(default_factory=list)
+    #: ``(step, env) -> s_T`` where a time limit ended a kept episode
+    terminal: dict[tuple[int, int], Any] = field(default_factory=dict)
+
+    def append(self, obs: Any, actions: np.ndarray, rewards: np.ndarray, dones: np.ndarray, kept: np.ndarray,
+               episode_steps: np.ndarray) -> None:
+        self.observations.append(obs)
+        self.actions.append(actions)
+        self.rewards.append(rewards)
+        self.dones.append(dones)
+        self.kept.append(kept)
+        self.episode_steps.append(episode_steps)
+
+
+class EpisodeBatchMixin(OnPolicyAlgorithm):
+    """Batches of exactly ``batch_episodes`` whole episodes (:meth:`_collect_episodes`)."""
+
+    batch_episodes: int | None
+    batched_rollout: bool
+    clip_actions: bool
+    bootstrap_time_limits: bool
+    episode_clock: EpisodeClock
+
+    def _collect_episodes(self, env: VecEnv, callback: BaseCallback) -> bool:
+        """
+        Collect exactly ``batch_episodes`` complete episodes, each from its first step under the
+        current policy, into a new buffer of that many transitions.
+
+        All environments start a fresh episode; each starts another while fewer than
+        ``batch_episodes`` have been started. An environment whose episode was not started
+        within the count keeps stepping (a ``VecEnv`` steps all environments) until the others
+        finish, and those steps are discarded (``rollout/discarded_steps``); ``num_timesteps``
+        counts them all. Actions come from the actor alone
+        (:class:`~sb3_pg.common.rollout.ActionSampler`, or ``policy(obs)`` with
+        ``batched_rollout=False``); the kept transitions are selected, and their values and
+        log-probabilities computed, for the whole batch at once.
+        """
+        assert self.batch_episodes is not None
+        n_envs = env.num_envs
+        self.policy.set_training_mode(False)
+        if not np.all(self._last_episode_starts):
+            self._last_obs = env.reset()  # type: ignore[assignment]
+            self._last_episode_starts = np.ones((n_envs,), dtype=bool)
+        clock = self.episode_clock
+        clock.start(self._last_episode_starts)
+        if self.use_sde:
+            self.policy.reset_noise(n_envs)
+        callback.on_rollout_start()
+        sampler = ActionSampler(self.policy)
+
+        active = np.arange(n_envs) < self.batch_episodes
+        n_started = int(active.sum())
+        steps = EpisodeSteps()
+        n_steps = 0
+        while active.any():
+            if self.use_sde and self.sde_sample_freq > 0 and n_steps % self.sde_sample_freq == 0:
+                self.policy.reset_noise(n_envs)
+            obs_tensor = obs_as_tensor(self._last_obs, self.device)  # type: ignore[arg-type]
+            if self.batched_rollout:
+                actions = sampler(obs_tensor).cpu().numpy()
+            else:
+                with th.no_grad():
+                    actions = self.policy(obs_tensor)[0].cpu().numpy()
+            clipped_actions = env_actions(self.policy, self.action_space, actions, clip=self.clip_actions)
+            new_obs, rewards, dones, infos = env.step(clipped_actions)
+            self.num_timesteps += n_envs
+            callback.update_locals(locals())
+            if not callback.on_step():
+                return False
+            stepped = np.flatnonzero(active)
+            self._update_info_buffer([infos[i] for i in stepped], dones[stepped])
+            for idx in np.flatnonzero(dones & active):
+                info = infos[idx]
+                if self.bootstrap_time_limits and cut_by_time_limit(info):
+                    steps.terminal[(n_steps, int(idx))] = info["terminal_observation"]
+            steps.append(self._last_obs, actions, rewards, dones, active.copy(), clock.steps)
+            clock.tick(dones)
+            n_steps += 1
+            for idx in np.flatnonzero(dones & active):
+                if n_started < self.batch_episodes:
+                    n_started += 1
+                else:
+                    active[idx] = False
+            self._last_obs = new_obs  # type: ignore[assignment]
+            self._last_episode_starts = dones
+
+        self.rollout_buffer = rollout_buffer = self._buffer_from_steps(steps)
+        self.logger.record("rollout/discarded_steps", n_steps * n_envs - rollout_buffer.buffer_size)
+        callback.update_locals(locals())
+        callback.on_rollout_end()
+        return True
+
+    def _buffer_from_steps(self, steps: EpisodeSteps) -> RolloutBuffer:
+        """
+        A one-env buffer holding the kept transitions, each env's in its time order (whole
+        episodes, back to back), with values, log-probabilities, timeout bootstraps, returns and
+        advantages computed for the whole batch.
+        """
+        assert self.rollout_buffer_class is not None
+        kept = np.stack(steps.kept)  # (T, n_envs)
+        dones = np.stack(steps.dones)
+        # Env-major order: each env's transitions in time order, so its episodes stay whole
+        order = np.argwhere(kept.T)  # rows (env, step), sorted
+        env_index, step_index = order[:, 0], order[:, 1]
+
+        def select(per_step: list) -> np.ndarray:
+            return np.stack(per_step)[step_index, env_index]
+
+        n_transitions = len(order)
+        buffer = self.rollout_buffer_class(n_transitions, self.observation_space, self.action_space, device=self.device,
+                                           gamma=self.gamma, gae_lambda=self.gae_lambda, n_envs=1, **self.rollout_buffer_kwargs)
+        if isinstance(self.observation_space, spaces.Dict):
+            for key in buffer.observations:
+                values = select([obs[key] for obs in steps.observations])
+                buffer.observations[key][:] = values.reshape(buffer.observations[key].shape)
+        else:
+            buffer.observations[:] = select(steps.observations).reshape(buffer.observations.shape)
+        buffer.actions[:] = select(steps.actions).reshape(buffer.actions.shape)
+        rewards = select(steps.rewards).astype(np.float32)
+        # A kept transition starts an episode at the env's first step or after its last done
+        previous_done = np.vstack([np.ones((1, dones.shape[1]), dtype=bool), dones[:-1]])
+        buffer.episode_starts[:, 0] = previous_done[step_index, env_index]
+        buffer.pos, buffer.full = n_transitions, True
+        episode_steps = select(steps.episode_steps)
+        clock = self.episode_clock
+        if clock.time_limit is not None:
+            buffer.time_features[:, 0] = clock.time(episode_steps)  # type: ignore[attr-defined]
+        fill_values_and_log_probs(self.policy, buffer, self.action_space)
+        if steps.terminal:
+            row_of = {(int(t), int(e)): row for row, (e, t) in enumerate(order)}
+            rows = [row_of[key] for key in steps.terminal]
+            add_timeout_bootstraps(self.policy, rewards, rows, list(steps.terminal.values()),
+                                   clock.time(episode_steps[rows] + 1), self.gamma)
+        buffer.rewards[:, 0] = rewards
+        # Every episode is complete: the step after the last one is an episode start
+        buffer.compute_returns_and_advantage(last_values=th.zeros(1), dones=np.ones(1, dtype=bool))
+        return buffer
+
+
+class RolloutCollection(BatchedRolloutMixin, EpisodeBatchMixin):
+    """SB3's ``collect_rollouts`` entry point, dispatching to the collector the arguments ask for."""
+
+    def collect_rollouts(self, env: VecEnv, callback: BaseCallback, rollout_buffer: RolloutBuffer, n_rollout_steps: int) -> bool:
+        """
+        ``n_steps`` per env (the batched rollout, or SB3's with ``batched_rollout=False``), or,
+        with ``batch_episodes``, a batch of whole episodes (``rollout_buffer`` is then not used).
+        """
+        if self.batch_episodes is not None:
+            return self._collect_episodes(env, callback)
+        if not self.batched_rollout:
+            return super().collect_rollouts(env, callback, rollout_buffer, n_rollout_steps)
+        return self._collect_batched(env, callback, rollout_buffer, n_rollout_steps)

@@ -1,0 +1,171 @@
+"""
+Fitting the baseline (value function) to its targets, apart from the policy step: the loss,
+the two fits (L-BFGS on the full batch, Adam over minibatches) and :class:`CriticFit`, which
+builds the critic's optimizer and fits one batch.
+"""
+
+import math
+from typing import Any
+
+import torch as th
+import torch.nn.functional as F
+from stable_baselines3.common.policies import ActorCriticPolicy
+from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
+from stable_baselines3.common.utils import FloatSchedule, update_learning_rate
+
+from sb3_pg.common.flat import assign_flat_parameters, flat_parameters
+from sb3_pg.common.policy_parts import critic_parameters, observation_rows, predict_values_for_fit
+
+#: The Adam critic's learning rate when none is given (sb3-contrib's TRPO default)
+ADAM_CRITIC_LEARNING_RATE = 1e-3
+
+
+def value_loss(
+    policy: ActorCriticPolicy, obs: PyTorchObs, targets: th.Tensor, time_feature: th.Tensor | None = None
+) -> th.Tensor:
+    """
+    :param policy: The actor-critic policy
+    :param obs: Observations
+    :param targets: Regression targets
+    :param time_feature: ``t / T`` of each observation, for a critic that reads it
+        (:func:`~sb3_pg.common.policy_parts.widen_critic_input`); else ``None``
+    :return: Mean squared error of the value predictions (graph only through the critic)
+    """
+    return F.mse_loss(predict_values_for_fit(policy, obs, time_feature), targets)
+
+
+def fit_full_batch_lbfgs(
+    policy: ActorCriticPolicy, optimizer: th.optim.LBFGS, obs: PyTorchObs, targets: th.Tensor,
+    time_feature: th.Tensor | None = None
+) -> None:
+    """
+    One ``LBFGS.step`` on the whole batch (the thesis's sec. 2.3.2 choice); the optimizer's
+    ``max_iter`` bounds the iterations. The curvature history is cleared first: each batch
+    is a new regression problem.
+
+    :param policy: The actor-critic policy
+    :param optimizer: L-BFGS over the critic's parameters
+    :param obs: All observations of the batch
+    :param targets: All targets of the batch
+    :param time_feature: ``t / T`` of each observation, or ``None`` (see :func:`value_loss`)
+    """
+    optimizer.state.clear()
+
+    def closure() -> th.Tensor:
+        optimizer.zero_grad()
+        loss = value_loss(policy, obs, targets, time_feature)
+        loss.backward()
+        return loss
+
+    optimizer.step(closure)
+
+
+def make_adam(params: list[th.nn.Parameter], lr: float) -> th.optim.Adam:
+    """
+    :return: Adam over ``params``, fused (one kernel for all parameters) where this torch build
+        supports it: the same update, at a fraction of the per-step overhead of small critics
+    """
+    try:
+        return th.optim.Adam(params, lr=lr, fused=True)
+    except (RuntimeError, TypeError):
+        return th.optim.Adam(params, lr=lr)
+
+
+def fit_minibatch_adam(
+    policy: ActorCriticPolicy, optimizer: th.optim.Optimizer, obs: PyTorchObs, targets: th.Tensor, n_epochs: int,
+    batch_size: int, time_feature: th.Tensor | None = None
+) -> None:
+    """
+    ``n_epochs`` passes over the batch in shuffled minibatches of ``batch_size`` (the last one
+    may be smaller), one optimizer step each: how sb3-contrib's TRPO fits its critic. The batch
+    is indexed as tensors, not re-read from the rollout buffer for every minibatch.
+
+    :param policy: The actor-critic policy
+    :param optimizer: Optimizer over the critic's parameters
+    :param obs: All observations of the batch
+    :param targets: All targets of the batch
+    :param n_epochs: Passes over the batch
+    :param batch_size: Minibatch size
+    :param time_feature: ``t / T`` of each observation, or ``None`` (see :func:`value_loss`)
+    """
+    n = len(targets)
+    for _ in range(n_epochs):
+        # Shuffled once per epoch, so that each minibatch is a slice (a view, no gather)
+        order = th.randperm(n, device=targets.device)
+        shuffled_obs, shuffled_targets = observation_rows(obs, order), targets[order]
+        shuffled_time = time_feature[order] if time_feature is not None else None
+        for start in range(0, n, batch_size):
+            end = start + batch_size
+            optimizer.zero_grad()
+            minibatch_time = shuffled_time[start:end] if shuffled_time is not None else None
+            value_loss(
+                policy, observation_rows(shuffled_obs, slice(start, end)), shuffled_targets[start:end], minibatch_time
+            ).backward()
+            optimizer.step()
+
+
+class CriticFit:
+    """
+    The critic's optimizer and the fit of one batch (thesis sec. 2.3.2): L-BFGS on the whole
+    batch (a unit initial step: its strong-Wolfe line search scales each step), or Adam over
+    minibatches with a learning rate that follows its schedule. A fit that ends non-finite
+    restores the critic and clears the optimizer's state.
+
+    :param policy: The actor-critic policy; the fit moves :func:`~sb3_pg.common.policy_parts.critic_parameters` only
+    :param value_fitter: ``"lbfgs"`` or ``"adam"``
+    :param learning_rate: The Adam fit's learning rate, float or schedule (``None``: 1e-3); none for L-BFGS
+    :param n_updates: L-BFGS iterations (the optimizer's ``max_iter`` until :meth:`fit` sets another)
+    """
+
+    def __init__(self, policy: ActorCriticPolicy, value_fitter: str, learning_rate: float | Schedule | None, n_updates: int):
+        self.policy = policy
+        self.value_fitter = value_fitter
+        self.params = critic_parameters(policy)
+        self.optimizer: th.optim.Optimizer
+        if value_fitter == "lbfgs":
+            self.learning_rate_schedule: Schedule | None = None
+            self.optimizer = th.optim.LBFGS(self.params, lr=1.0, max_iter=n_updates, line_search_fn="strong_wolfe")
+        else:
+            rate = ADAM_CRITIC_LEARNING_RATE if learning_rate is None else learning_rate
+            self.learning_rate_schedule = FloatSchedule(float(rate) if not callable(rate) else rate)
+            self.optimizer = make_adam(self.params, lr=self.learning_rate_schedule(1.0))
+
+    def fit(self, observations: PyTorchObs, targets: th.Tensor, old_values: th.Tensor, n_updates: int, batch_size: int,
+            progress_remaining: float, time_feature: th.Tensor | None = None) -> dict[str, Any]:
+        """
+        Fit the critic to ``targets``.
+
+        :param observations: The batch's observations
+        :param targets: Its regression targets
+        :param old_values: The critic's predictions before the fit (the rollout's values)
+        :param n_updates: L-BFGS iterations, or Adam epochs
+        :param batch_size: Adam's minibatch size
+        :param progress_remaining: SB3's remaining progress, for the learning-rate schedule
+        :param time_feature: ``t / T`` of each observation, for a critic that reads it
+        :return: the logs (``value_loss_before``, ``value_loss``, the Adam rate as
+            ``critic_learning_rate``) and ``"skipped": True`` where the fit was undone
+        """
+        logs: dict[str, Any] = {}
+        if self.learning_rate_schedule is not None:
+            rate = self.learning_rate_schedule(progress_remaining)
+            update_learning_rate(self.optimizer, rate)
+            logs["critic_learning_rate"] = rate
+        else:
+            # Read at every fit, so a changed n_critic_updates applies (max_eval as L-BFGS's default)
+            group = self.optimizer.param_groups[0]
+            group["max_iter"], group["max_eval"] = n_updates, n_updates * 5 // 4
+        # The rollout's values are the critic's predictions now: no pass to recompute them
+        loss_before = F.mse_loss(old_values, targets).item()
+        phi_k = flat_parameters(self.params)
+        if self.value_fitter == "lbfgs":
+            fit_full_batch_lbfgs(self.policy, self.optimizer, observations, targets, time_feature)  # type: ignore[arg-type]
+        else:
+            fit_minibatch_adam(self.policy, self.optimizer, observations, targets, n_updates, batch_size, time_feature)
+        with th.no_grad():
+            loss_after = value_loss(self.policy, observations, targets, time_feature).item()
+        if not math.isfinite(loss_after) or not bool(th.isfinite(flat_parameters(self.params)).all()):
+            assign_flat_parameters(self.params, phi_k)
+            self.optimizer.state.clear()
+            logs["skipped"] = True
+            loss_after = loss_before
+        return {**logs, "value_loss_before": loss_before, "value_loss": loss_after}
