@@ -285,7 +285,8 @@ class PolicyGradientBase(RolloutCollection):
         data = next(self.rollout_buffer.get(batch_size=None))
         batch, logs = self._policy_batch(data)
         logs.update(self._guarded_policy_step(batch, math.isfinite(logs["policy_loss"])))
-        logs.update(self._fit_value_function())
+        # The same batch for the critic: one copy of the buffer an update, not two
+        logs.update(self._fit_value_function(data))
         self._n_updates += 1
         self._record(logs)
 
