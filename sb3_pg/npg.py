@@ -83,7 +83,7 @@ class NPG(PolicyGradientBase):
         within its episode over the env's step limit (``spec.max_episode_steps``); the policy
         does not (the thesis's code). The critic's MLP is rebuilt one input wider, so SB3's
         ``policy.predict_values`` / ``evaluate_actions`` / ``forward`` no longer apply to it
-        (``predict`` does). Needs the batched rollout or ``batch_episodes``, and an env with a step limit
+        (``predict`` does). Needs the batched rollout and an env with a step limit
     :param rollout_buffer_class: Rollout buffer class to use. If ``None``, it will be automatically selected.
     :param rollout_buffer_kwargs: Keyword arguments to pass to the rollout buffer on creation.
     :param stats_window_size: Window size for the rollout logging, specifying the number of episodes to average

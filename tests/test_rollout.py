@@ -28,6 +28,8 @@ class Recorder(BaseCallback):
 
     def _on_rollout_end(self):
         self.rollout_end_keys.append(set(self.locals))
+        # As SB3 leaves them: the last observation's values and the last step's log-probabilities
+        self.rollout_end = {key: self.locals[key].detach().cpu().numpy().copy() for key in ("values", "log_probs")}
 
 
 def _copy(value):
@@ -132,6 +134,9 @@ def test_batched_rollout_gives_sb3s_batch_and_state(name):
         for mine, theirs in zip(recorders[0].keys, recorders[1].keys, strict=True):
             assert theirs <= mine, theirs - mine
         assert recorders[1].rollout_end_keys[0] <= recorders[0].rollout_end_keys[0]
+        for key in ("values", "log_probs"):
+            np.testing.assert_allclose(recorders[0].rollout_end[key].reshape(-1), recorders[1].rollout_end[key].reshape(-1),
+                                       rtol=1e-5, atol=1e-5)
     if name in ("time_limits", "box", "gsde", "vec_normalize"):
         assert timeout_seen
 
@@ -202,3 +207,14 @@ def test_every_kept_episode_is_whole_in_order_and_from_its_start(batched):
     assert np.all(buffer.rewards == 1.0)
     discarded = model.logger.name_to_value["rollout/discarded_steps"]
     assert discarded == model.num_timesteps - len(obs) and discarded >= 0
+
+
+def test_the_time_limit_is_read_once_not_every_rollout():
+    env = make_vec_env("Pendulum-v1", n_envs=2, seed=0)
+    model = TRPO("MlpPolicy", env, n_steps=16, critic_time_feature=True, seed=0, policy_kwargs=dict(net_arch=[8]))
+    assert model.episode_clock.time_limit == 200
+    reads = []
+    get_attr = env.get_attr
+    env.get_attr = lambda name, *args, **kwargs: reads.append(name) or get_attr(name, *args, **kwargs)
+    model.learn(4 * 32)
+    assert model._n_updates == 4 and "spec" not in reads and "_max_episode_steps" not in reads

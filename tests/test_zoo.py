@@ -292,6 +292,20 @@ def test_bad_value_removes_the_run_folder_it_started(tmp_path, monkeypatch, caps
     assert list((tmp_path / "logs").iterdir()) == []
 
 
+def test_a_bug_in_a_run_keeps_its_traceback_and_removes_the_run_folder(tmp_path, monkeypatch, capsys):
+    # A ValueError that is not an argument check's (here: one raised while building the model)
+    # is not bad input: it goes on with its traceback instead of becoming exit 2
+    def broken_setup(self):
+        raise ValueError("a bug, not bad input")
+
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "logs").mkdir()
+    monkeypatch.setattr(TRPO, "_setup_model", broken_setup)
+    with pytest.raises(ValueError, match="a bug, not bad input"):
+        main(["train", "--algo", "sb3pg_trpo", "--env", "CartPole-v1", "-f", "logs", "-params", "n_envs:1"])
+    assert list((tmp_path / "logs").iterdir()) == []
+
+
 def test_no_traceback_from_the_real_command(tmp_path):
     result = sb3_pg("train", "--algo", "sb3pg_trpo", "--env", "CartPole-v9", cwd=tmp_path)
     assert result.returncode == 2

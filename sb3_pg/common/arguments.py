@@ -117,11 +117,10 @@ OPTION_RULES: tuple[OptionRule, ...] = (
                ("bootstrap_time_limits", "batched_rollout", "batch_episodes"),
                lambda a: not a["bootstrap_time_limits"], _own_rollout,
                f"bootstrap_time_limits=False needs the batched rollout or batch_episodes: {_SB3_ROLLOUT} always bootstraps"),
-    OptionRule("critic_time_feature=True", "the batched rollout or batch_episodes",
-               ("critic_time_feature", "batched_rollout", "batch_episodes"),
-               lambda a: a["critic_time_feature"], _own_rollout,
-               f"critic_time_feature=True needs the batched rollout or batch_episodes: {_SB3_ROLLOUT} runs the "
-               "policy's own critic, which does not read the time feature"),
+    OptionRule("critic_time_feature=True", "the batched rollout", ("critic_time_feature", "batched_rollout"),
+               lambda a: a["critic_time_feature"], lambda a: a["batched_rollout"],
+               "critic_time_feature=True needs the batched rollout: batched_rollout=False samples with SB3's policy(obs), "
+               "which runs the policy's own critic, and that does not read the time feature"),
     OptionRule("value_target='discounted_return' or critic_time_feature=True", "a PGRolloutBuffer",
                ("value_target", "critic_time_feature", "rollout_buffer_class"),
                lambda a: a["value_target"] == "discounted_return" or a["critic_time_feature"], _pg_buffer,

@@ -45,9 +45,11 @@ class _ValueTargetMixin:
     SB3's GAE(gamma, lambda).
 
     - ``"discounted_return"``: the thesis's ``R^gamma`` (Algorithm 2 line 8): discounted
-      rewards to the end of the trajectory, bootstrapped with ``V`` where the trajectory was
-      cut (time limit or end of the rollout), ``V = 0`` at terminal states. SB3's recursion with
-      ``lambda = 1`` gives exactly that, so it is reused rather than rewritten.
+      rewards to the end of the trajectory, ``V = 0`` after a terminal state, bootstrapped with
+      ``V`` of the last observation where the rollout ends mid-episode. Where a time limit cut
+      an episode, the rollout has already added ``gamma * V(s_T)`` to its last reward (unless
+      ``bootstrap_time_limits=False`` makes it terminal). SB3's recursion with ``lambda = 1``
+      gives exactly that, so it is reused rather than rewritten.
     - ``"lambda_return"``: SB3's TD(lambda) target, ``advantages + values``.
     """
 

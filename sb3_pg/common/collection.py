@@ -85,7 +85,7 @@ class BatchedRolloutMixin(OnPolicyAlgorithm):
         # (buffer row, env index, terminal observation, its step in the episode) of each episode cut by a time limit
         timeouts: list[tuple[int, int, Any, int]] = []
         clock = self.episode_clock
-        clock.start(self._last_episode_starts)
+        clock.start(self._last_episode_starts)  # type: ignore[arg-type]  # set by _setup_learn
         while n_steps < n_rollout_steps:
             if self.use_sde and self.sde_sample_freq > 0 and n_steps % self.sde_sample_freq == 0:
                 self.policy.reset_noise(env.num_envs)
@@ -181,7 +181,7 @@ class EpisodeBatchMixin(OnPolicyAlgorithm):
             self._last_obs = env.reset()  # type: ignore[assignment]
             self._last_episode_starts = np.ones((n_envs,), dtype=bool)
         clock = self.episode_clock
-        clock.start(self._last_episode_starts)
+        clock.start(self._last_episode_starts)  # type: ignore[arg-type]  # set by _setup_learn
         if self.use_sde:
             self.policy.reset_noise(n_envs)
         callback.on_rollout_start()

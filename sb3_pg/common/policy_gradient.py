@@ -83,7 +83,7 @@ class PolicyGradientBase(RolloutCollection):
         within its episode over the env's step limit (``spec.max_episode_steps``); the policy
         does not (the thesis's code). The critic's MLP is rebuilt one input wider, so SB3's
         ``policy.predict_values`` / ``evaluate_actions`` / ``forward`` no longer apply to it
-        (``predict`` does). Needs the batched rollout or ``batch_episodes``, and an env with a step limit
+        (``predict`` does). Needs the batched rollout and an env with a step limit
     :param rollout_buffer_class: Rollout buffer class to use. If ``None``, it will be automatically selected.
     :param rollout_buffer_kwargs: Keyword arguments to pass to the rollout buffer on creation.
     :param stats_window_size: Window size for the rollout logging, specifying the number of episodes to average
@@ -190,7 +190,7 @@ class PolicyGradientBase(RolloutCollection):
                                           "time_feature": self.critic_time_feature}
         if self.batch_episodes is None:
             self.rollout_buffer = self.rollout_buffer_class(
-                self.n_steps, self.observation_space, self.action_space, device=self.device,  # type: ignore[arg-type]
+                self.n_steps, self.observation_space, self.action_space, device=self.device,
                 gamma=self.gamma, gae_lambda=self.gae_lambda, n_envs=self.n_envs, **self.rollout_buffer_kwargs)
         else:  # each rollout builds a buffer of its episodes
             self.rollout_buffer = None  # type: ignore[assignment]
@@ -211,8 +211,7 @@ class PolicyGradientBase(RolloutCollection):
         self.critic_fit = CriticFit(self.policy, self.value_fitter, critic_rate, self.n_critic_updates)
 
     def _setup_lr_schedule(self) -> None:
-        # SB3's policy needs a schedule to build, also where learning_rate is None (TRPO's L-BFGS
-        # critic, NPG's KL-normalised step): the Adam critic's default then
+        # SB3's policy needs one, also where learning_rate is None (then: the Adam critic's default)
         self.lr_schedule = as_schedule(ADAM_CRITIC_LEARNING_RATE if self.learning_rate is None else self.learning_rate)
 
     def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
@@ -232,8 +231,7 @@ class PolicyGradientBase(RolloutCollection):
         return {"critic_rate_name": "critic_learning_rate", "critic_rate": critic_learning_rate}
 
     @property
-    def critic_optimizer(self) -> th.optim.Optimizer:
-        """The critic's optimizer (saved with the model under this name)."""
+    def critic_optimizer(self) -> th.optim.Optimizer:  # saved with the model under this name
         return self.critic_fit.optimizer
 
     @property
@@ -296,7 +294,8 @@ class PolicyGradientBase(RolloutCollection):
     def _guarded_policy_step(self, batch: PolicyBatch, finite_loss: bool) -> dict[str, Any]:
         """:meth:`_policy_step` where the loss and gradient are finite; a non-finite step restores ``theta_k``."""
         theta_k = flat_parameters(batch.params)
-        logs = self._policy_step(batch) if finite_loss and bool(th.isfinite(batch.gradient).all()) else {"skipped": True}
+        finite = finite_loss and bool(th.isfinite(batch.gradient).all())
+        logs: dict[str, Any] = self._policy_step(batch) if finite else {"skipped": True}
         if logs.pop("skipped", False) or not bool(th.isfinite(flat_parameters(batch.params)).all()):
             assign_flat_parameters(batch.params, theta_k)
             self.n_skipped_policy_steps += 1
@@ -340,7 +339,7 @@ class PolicyGradientBase(RolloutCollection):
     def _record(self, logs: dict[str, Any]) -> None:
         for key, value in logs.items():
             self.logger.record(f"train/{key}", value)
-        if self.learning_rate is not None:
+        if self.learning_rate is not None and (self._learning_rate_sets_policy_step or self._learning_rate_sets_critic):
             # What learning_rate sets, at this update's progress (as SB3's train/learning_rate)
             self.logger.record("train/learning_rate", self.lr_schedule(self._schedule_progress))
         log_std = getattr(self.policy, "log_std", None)

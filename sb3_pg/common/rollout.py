@@ -138,8 +138,8 @@ def predict_values(
 def fill_values_and_log_probs(policy: ActorCriticPolicy, buffer: RolloutBuffer, action_space: spaces.Space) -> None:
     """
     Write the critic's values and the log-probabilities of the stored actions into a filled
-    buffer, with one ``evaluate_actions`` pass over all of it (the actor, then the critic with
-    the buffer's ``time_features``, for a critic that reads them).
+    buffer, with one pass of the policy over all of it: SB3's ``evaluate_actions``, or, for a
+    critic that reads the buffer's ``time_features``, the actor and that critic apart.
 
     :param policy: The policy that collected the buffer, unchanged since
     :param buffer: A full rollout buffer (``buffer.full``), not yet flattened by ``get()``

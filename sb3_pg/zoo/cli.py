@@ -17,16 +17,31 @@ prints one line naming the problem and exits with status 2, before anything is w
 """
 
 import argparse
+import importlib
 import runpy
 import sys
 from collections.abc import Callable
 from pathlib import Path
 
-from sb3_pg.zoo import register
 from sb3_pg.zoo.config import EXPERIMENTS, UsageError, closest, experiment
+
+#: What the commands import from the zoo extra (``pip install "sb3-pg[zoo]"``)
+ZOO_EXTRA_MODULES = ("rl_zoo3", "yaml", "optuna", "sb3_contrib")
 
 # What a bare `sb3-pg` trains: the thesis's Table 4.2 TRPO on CartPole-v0, in about a minute
 DEFAULT_TRAIN_ARGS = ["--experiment", "table4.2-cartpole", "--seed", "0", "--num-threads", "1", "-P"]
+
+
+def _check_zoo_extra() -> None:
+    """:raises UsageError: naming the extra to install, if a module of it is missing"""
+    missing = []
+    for module in ZOO_EXTRA_MODULES:
+        try:
+            importlib.import_module(module)
+        except ImportError:
+            missing.append(module)
+    if missing:
+        raise UsageError(f"the sb3-pg command needs the zoo extra: pip install \"sb3-pg[zoo]\" (missing: {', '.join(missing)})")
 
 
 def _pre_parser() -> argparse.ArgumentParser:
@@ -206,6 +221,9 @@ def main(argv: list[str] | None = None) -> None:
     try:
         if command not in COMMANDS:
             raise UsageError(f"unknown command {command!r}{closest(command, list(COMMANDS))}; one of {', '.join(COMMANDS)}")
+        _check_zoo_extra()
+        from sb3_pg.zoo import register
+
         register()
         COMMANDS[command](arguments)
     except UsageError as error:

@@ -9,8 +9,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 import sb3_pg
 
 
@@ -113,6 +111,8 @@ def load_entry(config: str, env_id: str, algo: str) -> dict[str, Any]:
 
     :raises UsageError: missing or unreadable file, or no entry for the env
     """
+    import yaml  # the zoo extra's (the sb3-pg command checks it is there)
+
     path = Path(config)
     if not path.is_file():
         raise UsageError(f"config file {config!r} not found")

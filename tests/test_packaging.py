@@ -1,0 +1,33 @@
+"""What an install gives: the sb3-pg command without the zoo extra, the lower bounds CI tests."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _missing_zoo_extra_code() -> str:
+    # In a venv without the zoo extra the modules are really absent; elsewhere the command runs
+    # with them made unimportable (None in sys.modules: import raises ImportError)
+    return "import sys; sys.modules['rl_zoo3'] = sys.modules['yaml'] = None; from sb3_pg.zoo.cli import main; main()"
+
+
+@pytest.mark.parametrize("command", [["experiments"], ["train", "--algo", "sb3pg_trpo"], []])
+def test_the_command_without_the_zoo_extra_names_it(command):
+    result = subprocess.run([sys.executable, "-c", _missing_zoo_extra_code(), *command], capture_output=True, text=True,
+                            timeout=120)
+    assert result.returncode == 2, result.stderr[-2000:]
+    assert result.stderr.startswith('sb3-pg: error: the sb3-pg command needs the zoo extra: pip install "sb3-pg[zoo]"')
+    assert "rl_zoo3" in result.stderr and "yaml" in result.stderr and result.stderr.count("\n") == 1
+
+
+def test_lowest_versions_are_the_lower_bounds():
+    result = subprocess.run([sys.executable, str(ROOT / "scripts" / "lowest_versions.py"), "extra", "sb3-contrib"],
+                            capture_output=True, text=True, check=True)
+    pins = dict(pin.split("==") for pin in result.stdout.split())
+    # FloatSchedule, which the algorithms import, first exists in stable-baselines3 2.7.0
+    assert pins["stable-baselines3"] == "2.7.0" and pins["sb3-contrib"] == "2.7.0"
+    assert {"gymnasium", "torch", "numpy", "tensorboard", "tqdm", "rich"} <= set(pins)
