@@ -9,28 +9,16 @@ from typing import Any, NamedTuple
 import numpy as np
 import torch as th
 from stable_baselines3.common.buffers import DictRolloutBuffer, RolloutBuffer
-from stable_baselines3.common.type_aliases import TensorDict
+from stable_baselines3.common.type_aliases import PyTorchObs
 from stable_baselines3.common.vec_env import VecNormalize
 
 VALUE_TARGETS = ("discounted_return", "lambda_return")
 
 
 class TimedRolloutBufferSamples(NamedTuple):
-    """SB3's ``RolloutBufferSamples`` and each observation's ``t / T``."""
+    """SB3's ``RolloutBufferSamples`` (or ``DictRolloutBufferSamples``) and each observation's ``t / T``."""
 
-    observations: th.Tensor
-    actions: th.Tensor
-    old_values: th.Tensor
-    old_log_prob: th.Tensor
-    advantages: th.Tensor
-    returns: th.Tensor
-    time_features: th.Tensor
-
-
-class TimedDictRolloutBufferSamples(NamedTuple):
-    """SB3's ``DictRolloutBufferSamples`` and each observation's ``t / T``."""
-
-    observations: TensorDict
+    observations: PyTorchObs
     actions: th.Tensor
     old_values: th.Tensor
     old_log_prob: th.Tensor
@@ -51,6 +39,10 @@ class _ValueTargetMixin:
       ``bootstrap_time_limits=False`` makes it terminal). SB3's recursion with ``lambda = 1``
       gives exactly that, so it is reused rather than rewritten.
     - ``"lambda_return"``: SB3's TD(lambda) target, ``advantages + values``.
+
+    :param value_target: ``"discounted_return"`` (thesis) or ``"lambda_return"`` (SB3)
+    :param time_feature: Also store each observation's ``t / T`` (``time_features``), and hand
+        it out with the samples (``time_features``)
     """
 
     value_target: str
@@ -60,11 +52,12 @@ class _ValueTargetMixin:
     #: With ``time_feature``: ``t / T`` of each stored observation (written by the rollout)
     time_features: np.ndarray
 
-    def _init_value_target(self, value_target: str, time_feature: bool) -> None:
+    def __init__(self, *args, value_target: str = "discounted_return", time_feature: bool = False, **kwargs):
         if value_target not in VALUE_TARGETS:
             raise ValueError(f"value_target must be one of {VALUE_TARGETS}, got {value_target!r}")
         self.value_target = value_target
         self.time_feature = time_feature
+        super().__init__(*args, **kwargs)
 
     def reset(self) -> None:
         super().reset()  # type: ignore[misc]
@@ -82,9 +75,8 @@ class _ValueTargetMixin:
         samples = super()._get_samples(batch_inds, env)  # type: ignore[misc]
         if not self.time_feature:
             return samples
-        timed = TimedDictRolloutBufferSamples if isinstance(samples.observations, dict) else TimedRolloutBufferSamples
         time_features = self.to_torch(self.time_features[batch_inds].flatten())  # type: ignore[attr-defined]
-        return timed(*samples, time_features)  # type: ignore[call-arg]
+        return TimedRolloutBufferSamples(*samples, time_features)  # type: ignore[call-arg]
 
     def compute_returns_and_advantage(self, last_values: th.Tensor, dones: np.ndarray) -> None:
         if self.value_target == "discounted_return" and self.gae_lambda != 1.0:
@@ -100,28 +92,8 @@ class _ValueTargetMixin:
 
 
 class PGRolloutBuffer(_ValueTargetMixin, RolloutBuffer):
-    """
-    SB3's ``RolloutBuffer`` with a choice of value target.
-
-    :param value_target: ``"discounted_return"`` (thesis) or ``"lambda_return"`` (SB3)
-    :param time_feature: Also store each observation's ``t / T`` (``time_features``), and hand
-        it out with the samples (``time_features``)
-    """
-
-    def __init__(self, *args, value_target: str = "discounted_return", time_feature: bool = False, **kwargs):
-        self._init_value_target(value_target, time_feature)
-        super().__init__(*args, **kwargs)
+    """SB3's ``RolloutBuffer`` with a choice of value target and the time feature (see ``_ValueTargetMixin``)."""
 
 
 class PGDictRolloutBuffer(_ValueTargetMixin, DictRolloutBuffer):
-    """
-    SB3's ``DictRolloutBuffer`` with a choice of value target.
-
-    :param value_target: ``"discounted_return"`` (thesis) or ``"lambda_return"`` (SB3)
-    :param time_feature: Also store each observation's ``t / T`` (``time_features``), and hand
-        it out with the samples (``time_features``)
-    """
-
-    def __init__(self, *args, value_target: str = "discounted_return", time_feature: bool = False, **kwargs):
-        self._init_value_target(value_target, time_feature)
-        super().__init__(*args, **kwargs)
+    """SB3's ``DictRolloutBuffer`` with a choice of value target and the time feature (see ``_ValueTargetMixin``)."""

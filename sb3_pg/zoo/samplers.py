@@ -8,6 +8,7 @@ The on-policy basics (gamma, lambda, n_steps, net_arch, activation) are converte
 own ``convert_onpolicy_params``.
 """
 
+from collections.abc import Callable
 from typing import Any
 
 import optuna
@@ -58,41 +59,19 @@ def convert_params(sampled_params: dict[str, Any]) -> dict[str, Any]:
     return convert_onpolicy_params(sampled_params)
 
 
-def sample_vpg_params(trial: optuna.Trial, n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
-    """
-    Sampler for VanillaPG: GAE, batch size, networks, critic iterations and Adam's learning rate.
+def _rl_zoo_sampler(raw: Callable[[optuna.Trial], dict[str, Any]], doc: str) -> Callable[..., dict[str, Any]]:
+    """:return: rl-zoo's sampler ``(trial, n_actions, n_envs, additional_args) -> kwargs`` of a search space"""
 
-    :param trial: the Optuna trial
-    :param n_actions: action dimension (unused)
-    :param n_envs: number of envs (unused)
-    :param additional_args: rl-zoo's extra arguments (unused)
-    :return: keyword arguments for VanillaPG
-    """
-    return convert_params(_vpg_raw(trial))
+    def sample(trial: optuna.Trial, n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
+        return convert_params(raw(trial))
+
+    sample.__doc__ = doc
+    return sample
 
 
-def sample_npg_params(trial: optuna.Trial, n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
-    """
-    Sampler for NPG: VanillaPG's search space without the learning rate, plus the KL size of the
-    natural step and the conjugate-gradient settings.
-
-    :param trial: the Optuna trial
-    :param n_actions: action dimension (unused)
-    :param n_envs: number of envs (unused)
-    :param additional_args: rl-zoo's extra arguments (unused)
-    :return: keyword arguments for NPG
-    """
-    return convert_params(_npg_raw(trial))
-
-
-def sample_trpo_params(trial: optuna.Trial, n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
-    """
-    Sampler for TRPO: NPG's search space plus the line search's backtracking ratio.
-
-    :param trial: the Optuna trial
-    :param n_actions: action dimension (unused)
-    :param n_envs: number of envs (unused)
-    :param additional_args: rl-zoo's extra arguments (unused)
-    :return: keyword arguments for TRPO
-    """
-    return convert_params(_trpo_raw(trial))
+sample_vpg_params = _rl_zoo_sampler(
+    _vpg_raw, "Sampler for VanillaPG: GAE, batch size, networks, critic iterations and Adam's learning rate.")
+sample_npg_params = _rl_zoo_sampler(
+    _npg_raw, "Sampler for NPG: VanillaPG's search space without the learning rate, plus the KL size of the natural step "
+    "and the conjugate-gradient settings.")
+sample_trpo_params = _rl_zoo_sampler(_trpo_raw, "Sampler for TRPO: NPG's search space plus the line search's backtracking ratio.")
