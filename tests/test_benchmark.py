@@ -148,7 +148,7 @@ def test_algos_times_envs_with_a_config_folder(tmp_path, monkeypatch):
     (tmp_path / "conf").mkdir()
     (tmp_path / "conf" / "trpo.yml").write_text("CartPole-v1:\n  n_timesteps: 100\n  policy: MlpPolicy\n")
     seen = []
-    monkeypatch.setattr(benchmark, "run_one", lambda out, spec, seed, n: seen.append((spec.label, seed)))
+    monkeypatch.setattr(benchmark, "run_one", lambda out, spec, seed, n, *rest: seen.append((spec.label, seed)))
     with pytest.raises(UsageError, match="no finished runs"):
         main(["--algos", "sb3pg_trpo", "trpo", "--envs", "CartPole-v1", "Pendulum-v1", "--conf-dir", str(tmp_path / "conf"),
               "--seeds", "0", "1", "--out", str(tmp_path / "out")])

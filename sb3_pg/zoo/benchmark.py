@@ -13,7 +13,9 @@ algorithm's rl-zoo YAML) and hyperparameter overrides (``+gae_lambda=0.96``)::
 Each run trains with ``sb3-pg train ... --progress-csv`` in its own folder
 ``<out>/runs/<label>/<env>/seed<k>/`` (rl-zoo's monitor CSVs, ``progress.csv`` with every
 ``train/`` diagnostic per iteration, the model) and writes ``result.json`` (wall time, FPS) when it
-finishes; a run with a ``result.json`` is not re-run, an unfinished one is started again.
+finishes; a run with a ``result.json`` is not re-run, an unfinished one is started again, or,
+with ``--checkpoint-freq STEPS``, resumed from its last checkpoint (taken at most every STEPS
+steps: a killed run loses no more; see :mod:`sb3_pg.zoo.checkpoints`).
 With ``--eval-episodes N`` each finished run's final policy is also evaluated: ``N`` episodes with
 deterministic actions on a fresh env (seed ``10000 + seed``; the run's ``VecNormalize``
 statistics, frozen, where it had them), written to ``evaluation.json`` (once: like a run, a
@@ -38,6 +40,7 @@ from typing import Any
 
 import numpy as np
 
+from sb3_pg.zoo.checkpoints import POINTER as CHECKPOINT_POINTER
 from sb3_pg.zoo.config import EXPERIMENTS, UsageError
 
 # Solved thresholds: mean return over 100 consecutive episodes (the thesis's; else the env
@@ -117,32 +120,50 @@ def run_folder(out: Path, spec: Spec, seed: int) -> Path:
     return out / "runs" / spec.folder / spec.env / f"seed{seed}"
 
 
-def run_one(out: Path, spec: Spec, seed: int, n_timesteps: int | None) -> dict:
-    """Train one (spec, seed) unless its result.json exists; :return: the result"""
+def run_one(out: Path, spec: Spec, seed: int, n_timesteps: int | None, checkpoint_freq: int = 0) -> dict:
+    """
+    Train one (spec, seed) unless its result.json exists; :return: the result
+
+    An unfinished run starts again, or, with ``checkpoint_freq``, resumes from its checkpoint
+    (``sb3-pg train --checkpoint-freq``); its wall time is that of all its attempts.
+    """
     folder = run_folder(out, spec, seed)
     result_path = folder / "result.json"
     if result_path.exists():
         return json.loads(result_path.read_text())
-    if folder.exists():  # unfinished: start again
+    resumable = checkpoint_freq > 0 and any(folder.glob(f"zoo/*/*/{CHECKPOINT_POINTER}"))
+    if folder.exists() and not resumable:  # unfinished, nothing to resume: start again
         shutil.rmtree(folder)
-    folder.mkdir(parents=True)
+    folder.mkdir(parents=True, exist_ok=True)
     command = [sys.executable, "-m", "sb3_pg", "train", *spec.train_args, "--seed", str(seed), "-f", str(folder / "zoo"),
                "--eval-freq", "-1", "--num-threads", "1", "--progress-csv", "--verbose", "0"]
     if n_timesteps is not None:
         command += ["-n", str(n_timesteps)]
-    start = time.time()
-    with open(folder / "stdout.txt", "w") as log:
+    if checkpoint_freq > 0:
+        command += ["--checkpoint-freq", str(checkpoint_freq)]
+    # Each attempt's start and wall time; one that was killed ran until the last file it wrote
+    attempts_path = folder / "attempts.json"
+    attempts = json.loads(attempts_path.read_text()) if attempts_path.exists() else []
+    if attempts and attempts[-1]["seconds"] is None:
+        last_write = max(path.stat().st_mtime for path in folder.rglob("*") if path.is_file())
+        attempts[-1]["seconds"] = max(0.0, last_write - attempts[-1]["started"])
+    attempts.append({"started": time.time(), "seconds": None})
+    attempts_path.write_text(json.dumps(attempts))
+    with open(folder / "stdout.txt", "a") as log:
         finished = subprocess.run(command, stdout=log, stderr=subprocess.STDOUT)
-    wall_time = time.time() - start
+    attempts[-1]["seconds"] = time.time() - attempts[-1]["started"]
+    attempts_path.write_text(json.dumps(attempts))
+    wall_time = sum(attempt["seconds"] for attempt in attempts)
     if finished.returncode != 0:
         print(f"FAILED {spec.label} seed {seed}: see {folder / 'stdout.txt'}", flush=True)
         return {}
     rows = read_progress(progress_path(folder))
     timesteps = int(series(rows, "time/total_timesteps")[-1])
-    # FPS as SB3 logs it: timesteps over the time inside learn() (no start-up, no env creation)
+    # FPS as SB3 logs it: timesteps over the time inside learn() (no start-up, no env creation;
+    # of the last attempt, for a resumed run)
     result = dict(label=spec.label, algo=spec.algo, env=spec.env, seed=seed, timesteps=timesteps,
                   iterations=len(series(rows, "time/iterations")), wall_time_s=wall_time,
-                  fps=float(series(rows, "time/fps")[-1]),
+                  fps=float(series(rows, "time/fps")[-1]), resumes=len(attempts) - 1,
                   command=" ".join(command[1:]))
     result_path.write_text(json.dumps(result, indent=1))
     print(f"done {spec.label} seed {seed}: {timesteps} steps in {wall_time:.0f} s, "
@@ -319,6 +340,8 @@ def main(argv: list[str]) -> None:
     parser.add_argument("--x-axis", choices=["iterations", "timesteps"], default="iterations")
     parser.add_argument("--per-seed", action="store_true", help="also plot each seed's curve")
     parser.add_argument("--summarize-only", action="store_true", help="do not train; summarise the finished runs")
+    parser.add_argument("--checkpoint-freq", type=int, default=0,
+                        help="a checkpoint of each run at most every this many steps; an unfinished run resumes from it")
     parser.add_argument("--eval-episodes", type=int, default=0,
                         help="evaluate each finished run's final policy over this many deterministic episodes")
     args = parser.parse_args(argv)
@@ -334,13 +357,15 @@ def main(argv: list[str]) -> None:
     specs = [parse_spec(text) for text in texts]
     if args.n_jobs < 1:
         raise UsageError(f"--n-jobs must be >= 1, got {args.n_jobs}")
+    if args.checkpoint_freq < 0:
+        raise UsageError(f"--checkpoint-freq must be >= 0, got {args.checkpoint_freq}")
     if args.eval_episodes < 0:
         raise UsageError(f"--eval-episodes must be >= 0, got {args.eval_episodes}")
     args.out.mkdir(parents=True, exist_ok=True)
     if not args.summarize_only:
         jobs = [(spec, seed) for seed in args.seeds for spec in specs]
         with ThreadPoolExecutor(args.n_jobs) as pool:
-            list(pool.map(lambda job: run_one(args.out, job[0], job[1], args.n_timesteps), jobs))
+            list(pool.map(lambda job: run_one(args.out, job[0], job[1], args.n_timesteps, args.checkpoint_freq), jobs))
     if args.eval_episodes:
         for seed in args.seeds:
             for spec in specs:

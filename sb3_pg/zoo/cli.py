@@ -53,6 +53,7 @@ def _pre_parser() -> argparse.ArgumentParser:
     parser.add_argument("--gym-packages", nargs="+", default=[])
     parser.add_argument("--experiment")
     parser.add_argument("--progress-csv", action="store_true")
+    parser.add_argument("--checkpoint-freq", type=int, default=0)
     return parser
 
 
@@ -75,12 +76,14 @@ def _check_env(env_id: str, gym_packages: list[str]) -> None:
         raise UsageError(f"unknown environment {env_id!r}{closest(env_id, list(gym.envs.registry))}")
 
 
-def _train_argv(argv: list[str]) -> tuple[list[str], bool]:
+def _train_argv(argv: list[str]) -> tuple[list[str], bool, int]:
     """
     :return: rl_zoo3 train's argv, with ``--experiment`` expanded and algo, env and config
-        checked; and whether ``--progress-csv`` was given (ours, not rl_zoo3's)
+        checked; whether ``--progress-csv`` was given, and ``--checkpoint-freq`` (ours, not rl_zoo3's)
     """
     known, rest = _pre_parser().parse_known_args(argv)
+    if known.checkpoint_freq < 0:
+        raise UsageError(f"--checkpoint-freq must be >= 0 (0: no checkpoints), got {known.checkpoint_freq}")
     if known.experiment is not None:
         chosen = experiment(known.experiment)
         for flag, given, wanted in (("--algo", known.algo, chosen.algo), ("--env", known.env, chosen.env)):
@@ -100,7 +103,7 @@ def _train_argv(argv: list[str]) -> tuple[list[str], bool]:
             rebuilt += [flag, value]
     if known.gym_packages:
         rebuilt += ["--gym-packages", *known.gym_packages]
-    return rebuilt, known.progress_csv
+    return rebuilt, known.progress_csv, known.checkpoint_freq
 
 
 def train(argv: list[str]) -> None:
@@ -116,10 +119,12 @@ def train(argv: list[str]) -> None:
     if "-h" in argv or "--help" in argv:
         print("sb3-pg train adds to rl_zoo3's flags below:\n"
               "  --experiment NAME  a thesis experiment (sets --algo, --env, -conf; `sb3-pg experiments` lists them)\n"
-              "  --progress-csv     also write every logged value, per iteration, to progress.csv in the run folder\n")
-    zoo_argv, progress_csv = _train_argv(argv)
+              "  --progress-csv     also write every logged value, per iteration, to progress.csv in the run folder\n"
+              "  --checkpoint-freq STEPS  a checkpoint at most every STEPS steps; the same command after a kill\n"
+              "                     resumes the latest run folder from it (sb3_pg.zoo.checkpoints)\n")
+    zoo_argv, progress_csv, checkpoint_freq = _train_argv(argv)
     # rl_zoo3's train() has no hook for its manager class: the module-level name it looks up is the hook
-    rl_zoo3.train.ExperimentManager = SB3PGExperimentManager.with_options(progress_csv)  # type: ignore[misc]
+    rl_zoo3.train.ExperimentManager = SB3PGExperimentManager.with_options(progress_csv, checkpoint_freq)  # type: ignore[misc]
     _run_with_argv("train", zoo_argv, rl_zoo3.train.train)
 
 

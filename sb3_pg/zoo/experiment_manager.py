@@ -8,10 +8,21 @@ from gymnasium.error import DependencyNotInstalled
 from rl_zoo3.exp_manager import ExperimentManager
 from rl_zoo3.utils import ALGOS
 from stable_baselines3.common.base_class import BaseAlgorithm
-from stable_baselines3.common.logger import Logger, make_output_format
+from stable_baselines3.common.callbacks import ProgressBarCallback
+from stable_baselines3.common.logger import KVWriter, make_output_format
 
 from sb3_pg.common.arguments import InvalidArgumentError, InvalidArgumentTypeError
 from sb3_pg.zoo import ZOO_ALGOS
+from sb3_pg.zoo.checkpoints import (
+    AppendingCSVOutputFormat,
+    CheckpointState,
+    IterationCheckpoint,
+    ResumedLogger,
+    checkpoint_folder,
+    read_state,
+    restore_logs,
+    resumable_run,
+)
 from sb3_pg.zoo.config import UsageError, check_hyperparameters, default_config
 
 #: What a run's setup raises for bad input rather than for a bug
@@ -31,34 +42,81 @@ class SB3PGExperimentManager(ExperimentManager):
       anything else (a bug) goes on with its traceback.
 
     With ``progress_csv``, every logged value (``train/...``, ``rollout/...``, ``time/...``) is
-    also written, once per iteration, to ``progress.csv`` in the run folder.
+    also written, once per iteration, to ``progress.csv`` in the run folder. With
+    ``checkpoint_freq``, a checkpoint is taken at most every ``checkpoint_freq`` steps
+    (:mod:`sb3_pg.zoo.checkpoints`), and the same command after a kill resumes the latest run
+    folder of the algorithm and env from its checkpoint instead of starting a new one.
     """
 
-    #: ``progress_csv`` when the constructor is not given one (see :meth:`with_options`)
+    #: ``progress_csv`` and ``checkpoint_freq`` when the constructor is not given them (see :meth:`with_options`)
     default_progress_csv: ClassVar[bool] = False
+    default_checkpoint_freq: ClassVar[int] = 0
 
     def __init__(self, args, algo: str, env_id: str, *positional, config: str | None = None,
-                 progress_csv: bool | None = None, **kwargs):
+                 progress_csv: bool | None = None, checkpoint_freq: int | None = None, **kwargs):
         if config is None and algo in ZOO_ALGOS:
             config = str(default_config(algo))
         kwargs["config"] = config
         super().__init__(args, algo, env_id, *positional, **kwargs)
         self.progress_csv = self.default_progress_csv if progress_csv is None else progress_csv
+        self.checkpoint_freq = self.default_checkpoint_freq if checkpoint_freq is None else checkpoint_freq
+        self.resumed: CheckpointState | None = None
+        run = resumable_run(Path(self.log_path), str(self.env_name)) if self.checkpoint_freq else None
+        if run is not None and not self.optimize_hyperparameters:
+            # Continue the killed run in its own folder, from its checkpoint (rl-zoo's continue-training path)
+            folder = checkpoint_folder(run)
+            assert folder is not None
+            self.save_path, self.params_path = str(run), f"{run}/{self.env_name}"
+            self.resumed = read_state(folder)
+            self.trained_agent, self.continue_training = str(folder / "model.zip"), True
 
     @classmethod
-    def with_options(cls, progress_csv: bool) -> type["SB3PGExperimentManager"]:
+    def with_options(cls, progress_csv: bool, checkpoint_freq: int = 0) -> type["SB3PGExperimentManager"]:
         """:return: a subclass made with these options by default (rl_zoo3's ``train`` builds its manager itself)"""
-        return type(cls.__name__, (cls,), {"default_progress_csv": progress_csv})
+        return type(cls.__name__, (cls,), {"default_progress_csv": progress_csv, "default_checkpoint_freq": checkpoint_freq})
+
+    @property
+    def _progress_path(self) -> Path | None:
+        return Path(self.save_path) / "progress.csv" if self.progress_csv else None
 
     def learn(self, model: BaseAlgorithm) -> None:
-        if self.progress_csv:
-            formats = [make_output_format("csv", self.save_path)]
+        """Train (the steps left, for a resumed run), with progress.csv and checkpoints as asked."""
+        if self.progress_csv or self.resumed is not None:
+            formats: list[KVWriter] = [AppendingCSVOutputFormat(str(self._progress_path))] if self.progress_csv else []
             if self.verbose >= 1:
                 formats.append(make_output_format("stdout", self.save_path))
             if self.tensorboard_log is not None:
                 formats.append(make_output_format("tensorboard", self.tensorboard_log))
-            model.set_logger(Logger(self.save_path, formats))
-        super().learn(model)
+            done = self.resumed.iterations if self.resumed is not None else 0
+            model.set_logger(ResumedLogger(self.save_path, formats, done))
+        callbacks = list(self.callbacks)
+        if self.checkpoint_freq:
+            callbacks.append(IterationCheckpoint(self.checkpoint_freq, Path(self.save_path), str(self.env_name),
+                                                 self._progress_path, self.resumed))
+        steps = self.n_timesteps
+        if self.resumed is not None:
+            steps = max(0, self.n_timesteps - model.num_timesteps)
+            model._last_obs = None  # new envs: their episodes start again
+        # rl-zoo's --log-interval: -1 the algorithm's default (1), below -1 no logs
+        log_interval = 1 if self.log_interval == -1 else self.log_interval if self.log_interval > -1 else None
+        try:
+            model.learn(steps, callback=callbacks, log_interval=log_interval,  # type: ignore[arg-type]
+                        reset_num_timesteps=self.resumed is None)
+        except KeyboardInterrupt:  # as rl-zoo: stop, and save what was trained
+            pass
+        finally:
+            for callback in callbacks:
+                if isinstance(callback, ProgressBarCallback):
+                    callback.on_training_end()  # close the bar
+            if model.env is not None:
+                model.env.close()
+
+    def setup_experiment(self):
+        if self.resumed is not None:
+            # Back to the checkpoint: the logs written after it go, and the monitors append
+            restore_logs(Path(self.save_path), self.resumed, self._progress_path)
+            self.monitor_kwargs = {**self.monitor_kwargs, "override_existing": False}
+        return self._setup_or_clean_up()
 
     @staticmethod
     def _preprocess_schedules(hyperparams: dict[str, Any]) -> dict[str, Any]:
@@ -83,7 +141,7 @@ class SB3PGExperimentManager(ExperimentManager):
         check_hyperparameters(from_params, self.algo, ALGOS[self.algo], where="-params")
         return hyperparams, saved_hyperparams
 
-    def setup_experiment(self):
+    def _setup_or_clean_up(self):
         created = _first_missing(Path(self.save_path))
         try:
             return super().setup_experiment()
