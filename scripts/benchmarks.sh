@@ -61,6 +61,12 @@ sb3-pg benchmark --out $B/fig2.4_cartpole --n-jobs $JOBS --seeds 0 1 2 3 4 5 6 -
 # 0.98, lambda 0.97: the thesis's one solved trial in 7), 1000 iterations of 10000 steps, with the
 # thesis's code's settings: do they change "solved in 1 of 7"?
 sb3-pg benchmark --out $B/bipedalwalker --n-jobs $JOBS --seeds 0 --per-seed --eval-episodes 10 --runs table4.2-bipedalwalker
+# ... and its seeds 1-6 (issue 20), 72 minutes each here: with checkpoints, resumed across sessions
+# by running the same command again; then the summary of all seven
+sb3-pg benchmark --out $B/bipedalwalker --n-jobs $JOBS --seeds 1 2 3 4 5 6 --per-seed --eval-episodes 10 \
+  --checkpoint-freq 250000 --runs table4.2-bipedalwalker
+sb3-pg benchmark --out $B/bipedalwalker --summarize-only --seeds 0 1 2 3 4 5 6 --per-seed --eval-episodes 10 \
+  --runs table4.2-bipedalwalker
 
 # Our TRPO vs sb3-contrib's with rl-zoo's tuned settings (benchmark/*.yml), same budget and seeds
 Z=zoo_hyperparams/benchmark
