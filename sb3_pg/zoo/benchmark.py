@@ -340,6 +340,9 @@ def main(argv: list[str]) -> None:
     parser.add_argument("--x-axis", choices=["iterations", "timesteps"], default="iterations")
     parser.add_argument("--per-seed", action="store_true", help="also plot each seed's curve")
     parser.add_argument("--summarize-only", action="store_true", help="do not train; summarise the finished runs")
+    parser.add_argument("--ray", default=None, metavar="ADDRESS",
+                        help="run on a Ray cluster (auto, HOST:PORT or ray://HOST:10001), each run a task (needs .[ray])")
+    parser.add_argument("--cpus-per-run", type=float, default=1.0, help="with --ray: CPUs each run's task asks for")
     parser.add_argument("--checkpoint-freq", type=int, default=0,
                         help="a checkpoint of each run at most every this many steps; an unfinished run resumes from it")
     parser.add_argument("--eval-episodes", type=int, default=0,
@@ -364,8 +367,13 @@ def main(argv: list[str]) -> None:
     args.out.mkdir(parents=True, exist_ok=True)
     if not args.summarize_only:
         jobs = [(spec, seed) for seed in args.seeds for spec in specs]
-        with ThreadPoolExecutor(args.n_jobs) as pool:
-            list(pool.map(lambda job: run_one(args.out, job[0], job[1], args.n_timesteps, args.checkpoint_freq), jobs))
+        if args.ray is not None:
+            from sb3_pg.zoo.cluster import run_on_ray
+
+            run_on_ray(args.ray, args.out, jobs, args.n_timesteps, args.checkpoint_freq, args.cpus_per_run)
+        else:
+            with ThreadPoolExecutor(args.n_jobs) as pool:
+                list(pool.map(lambda job: run_one(args.out, job[0], job[1], args.n_timesteps, args.checkpoint_freq), jobs))
     if args.eval_episodes:
         for seed in args.seeds:
             for spec in specs:

@@ -1,0 +1,187 @@
+"""
+``sb3-pg benchmark --ray ADDRESS``: the benchmark's runs as Ray tasks on a cluster.
+
+Each (spec, seed) is one task of ``--cpus-per-run`` CPUs, on whichever node has room. A task
+trains in a temporary folder of its node, exactly as a local run does (``sb3-pg train`` in a
+process of its own), and returns the whole run folder, packed, which the driver unpacks into
+``--out``: the nodes need no shared file system. Each ``result.json`` says where it ran (Ray node
+id and hostname). A node lost mid-grid costs its runs in flight only: Ray runs those tasks again
+on the nodes left (``max_retries``). With ``--checkpoint-freq``, a task sends each new
+checkpoint of its run to the driver as it is taken (through a small actor), and a task started
+again (after a lost node, or by the same command after the driver was killed) resumes from the
+last one the driver has.
+"""
+
+import io
+import json
+import shutil
+import socket
+import tarfile
+import tempfile
+import threading
+from pathlib import Path
+from typing import Any
+
+from sb3_pg.zoo.checkpoints import POINTER
+from sb3_pg.zoo.config import UsageError
+
+#: How often a task looks for a new checkpoint of its run, and the driver for new checkpoints to write
+POLL_SECONDS = 2.0
+#: Times Ray starts a task again after its node was lost
+MAX_RETRIES = 3
+
+
+def import_ray() -> Any:
+    """:raises UsageError: naming the extra, where Ray is not installed"""
+    try:
+        import ray
+    except ImportError as error:
+        raise UsageError('--ray needs Ray: pip install "sb3-pg[ray]"') from error
+    return ray
+
+
+def pack(folder: Path) -> bytes:
+    """:return: ``folder``'s files as a gzipped tar, paths relative to it"""
+    buffer = io.BytesIO()
+    with tarfile.open(fileobj=buffer, mode="w:gz") as archive:
+        for path in sorted(folder.rglob("*")):
+            if path.is_file():
+                archive.add(path, arcname=str(path.relative_to(folder)))
+    return buffer.getvalue()
+
+
+def unpack(data: bytes, folder: Path) -> None:
+    """Replace ``folder`` by the packed one: unpacked beside it first, then swapped in by renames."""
+    incoming = folder.with_name(folder.name + ".incoming")
+    shutil.rmtree(incoming, ignore_errors=True)
+    incoming.mkdir(parents=True)
+    with tarfile.open(fileobj=io.BytesIO(data), mode="r:gz") as archive:
+        archive.extractall(incoming, filter="data")
+    outgoing = folder.with_name(folder.name + ".outgoing")
+    shutil.rmtree(outgoing, ignore_errors=True)
+    if folder.exists():
+        folder.rename(outgoing)
+    incoming.rename(folder)
+    shutil.rmtree(outgoing, ignore_errors=True)
+
+
+def recover(folder: Path) -> None:
+    """Finish a swap a kill interrupted (:func:`unpack`): the folder back where it belongs."""
+    outgoing = folder.with_name(folder.name + ".outgoing")
+    if not folder.exists() and outgoing.exists():
+        outgoing.rename(folder)
+    shutil.rmtree(folder.with_name(folder.name + ".incoming"), ignore_errors=True)
+
+
+class CheckpointStore:
+    """A Ray actor holding, per run, the newest checkpointed run folder (packed) the driver has not written yet."""
+
+    def __init__(self, latest: dict[str, bytes]):
+        self.latest = dict(latest)
+        self.unwritten: dict[str, bytes] = {}
+
+    def keep(self, key: str, data: bytes) -> None:
+        self.latest[key] = self.unwritten[key] = data
+
+    def get(self, key: str) -> bytes | None:
+        return self.latest.get(key)
+
+    def take_unwritten(self) -> dict[str, bytes]:
+        unwritten, self.unwritten = self.unwritten, {}
+        return unwritten
+
+
+def _send_checkpoints(ray: Any, store: Any, key: str, folder: Path, stop: threading.Event) -> None:
+    """In the task: send the run folder to the store whenever its checkpoint changes."""
+    seen = None
+    while not stop.wait(POLL_SECONDS):
+        pointers = list(folder.glob(f"zoo/*/*/{POINTER}"))
+        if pointers and pointers[0].read_text() != seen:
+            seen = pointers[0].read_text()
+            ray.get(store.keep.remote(key, pack(folder)))
+
+
+def train_on_node(spec_text: str, seed: int, n_timesteps: int | None, checkpoint_freq: int, store: Any) -> dict[str, Any]:
+    """
+    The body of a run's Ray task: train in a temporary folder (from the driver's checkpoint, if it
+    has one), note where it ran, :return: the result and the packed run folder
+    """
+    import ray
+
+    from sb3_pg.zoo.benchmark import parse_spec, run_folder, run_one
+
+    spec = parse_spec(spec_text)
+    key = f"{spec_text}|{seed}"
+    with tempfile.TemporaryDirectory(prefix="sb3pg-run-") as work:
+        out = Path(work)
+        folder = run_folder(out, spec, seed)
+        start_from = ray.get(store.get.remote(key)) if store is not None else None
+        if start_from is not None:
+            unpack(start_from, folder)
+        stop = threading.Event()
+        sender = None
+        if store is not None and checkpoint_freq > 0:
+            sender = threading.Thread(target=_send_checkpoints, args=(ray, store, key, folder, stop), daemon=True)
+            sender.start()
+        try:
+            result = run_one(out, spec, seed, n_timesteps, checkpoint_freq)
+        finally:
+            stop.set()
+            if sender is not None:
+                sender.join()
+        if result:
+            result.update(node_id=ray.get_runtime_context().get_node_id(), hostname=socket.gethostname())
+            (folder / "result.json").write_text(json.dumps(result, indent=1))
+        return {"result": result, "folder": pack(folder) if folder.exists() else b""}
+
+
+def run_on_ray(address: str, out: Path, jobs: list[tuple[Any, int]], n_timesteps: int | None, checkpoint_freq: int,
+               cpus_per_run: float) -> list[dict[str, Any]]:
+    """
+    Run the unfinished jobs ``(spec, seed)`` as Ray tasks on the cluster at ``address`` (``auto``,
+    ``HOST:PORT`` or ``ray://HOST:10001``), writing each finished run folder into ``out``.
+
+    :return: the results of the runs this call finished
+    """
+    ray = import_ray()
+    from sb3_pg.zoo.benchmark import run_folder
+
+    ray.init(address=address, log_to_driver=False)
+    task = ray.remote(max_retries=MAX_RETRIES)(train_on_node)
+    todo = []
+    for spec, seed in jobs:
+        folder = run_folder(out, spec, seed)
+        recover(folder)
+        if not (folder / "result.json").exists():
+            todo.append((spec, seed, folder))
+    # The checkpoints the driver holds, for the runs that have one
+    held = {f"{spec.label}|{seed}": pack(folder) for spec, seed, folder in todo
+            if checkpoint_freq > 0 and any(folder.glob(f"zoo/*/*/{POINTER}"))}
+    store = None
+    if checkpoint_freq > 0:
+        # On the head node, which outlives the others
+        store = ray.remote(num_cpus=0, resources={"node:__internal_head__": 0.001})(CheckpointStore).remote(held)
+    folders = {f"{spec.label}|{seed}": folder for spec, seed, folder in todo}
+    pending = {task.options(num_cpus=cpus_per_run).remote(spec.label, seed, n_timesteps, checkpoint_freq, store): (spec, seed)
+               for spec, seed, _ in todo}
+    finished = []
+    while pending:
+        done, _ = ray.wait(list(pending), num_returns=1, timeout=POLL_SECONDS)
+        if store is not None:
+            # The runs' new checkpoints, into --out as they come (not over a finished run)
+            for key, data in ray.get(store.take_unwritten.remote()).items():
+                if not (folders[key] / "result.json").exists():
+                    unpack(data, folders[key])
+        for ref in done:
+            spec, seed = pending.pop(ref)
+            answer = ray.get(ref)
+            if answer["folder"]:
+                unpack(answer["folder"], run_folder(out, spec, seed))
+            if answer["result"]:
+                finished.append(answer["result"])
+                print(f"done on {answer['result']['hostname']} ({answer['result']['node_id'][:8]}): {spec.label} seed {seed}",
+                      flush=True)
+            else:
+                print(f"FAILED {spec.label} seed {seed}: see {run_folder(out, spec, seed) / 'stdout.txt'}", flush=True)
+    ray.shutdown()
+    return finished

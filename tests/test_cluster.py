@@ -1,0 +1,97 @@
+"""sb3-pg benchmark on a real 2-node Ray cluster (tests/ray_cluster.py): runs land on both nodes, a lost
+node costs only its runs in flight, and the results equal a local run's."""
+
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from tests.ray_cluster import RayCluster, _processes, descendants
+
+pytest.importorskip("ray")
+pytestmark = pytest.mark.cluster
+
+RUNS = ["sb3pg_trpo:CartPole-v1+n_envs=1+n_steps=512", "sb3pg_vpg:CartPole-v1+n_envs=1+n_steps=512"]
+SEEDS = ["0", "1"]
+BUDGET = "6144"
+
+
+@pytest.fixture(scope="module")
+def cluster(tmp_path_factory):
+    started = RayCluster(tmp_path_factory.mktemp("ray")).start()
+    try:
+        yield started
+    finally:
+        started.stop()
+
+
+def _command(out: Path, *extra: str) -> list[str]:
+    return [sys.executable, "-m", "sb3_pg", "benchmark", "--runs", *RUNS, "--seeds", *SEEDS, "-n", BUDGET, "--out", str(out),
+            *extra]
+
+
+def _results(out: Path) -> dict[tuple[str, int], dict]:
+    return {(r["label"], r["seed"]): r for r in (json.loads(p.read_text()) for p in out.glob("runs/*/*/seed*/result.json"))}
+
+
+def _final_returns(out: Path) -> dict[tuple[str, int], str]:
+    finals = {}
+    for key in _results(out):
+        (progress,) = out.glob(f"runs/*/CartPole-v1/seed{key[1]}/zoo/{key[0].split(':')[0]}/*/progress.csv")
+        rows = [line.split(",") for line in progress.read_text().splitlines()]
+        column = rows[0].index("rollout/ep_rew_mean")
+        finals[key] = [row[column] for row in rows[1:] if row[column]][-1]
+    return finals
+
+
+@pytest.fixture(scope="module")
+def local(tmp_path_factory):
+    out = tmp_path_factory.mktemp("local")
+    subprocess.run(_command(out, "--n-jobs", "2"), check=True, capture_output=True, timeout=600)
+    return out
+
+
+def test_a_grid_on_two_nodes_equals_the_local_grid(cluster, local, tmp_path):
+    out = tmp_path / "ray"
+    subprocess.run(_command(out, "--ray", cluster.address), check=True, capture_output=True, env=cluster.env, timeout=600)
+    results = _results(out)
+    assert len(results) == 4
+    # Where each run ran: both nodes, each result saying so
+    assert len({r["node_id"] for r in results.values()}) == 2 and all(r["hostname"] for r in results.values())
+    # Deterministic on CPU: the same final AverageReturn as the local runs of the same seeds
+    assert _final_returns(out) == _final_returns(local)
+    # The driver's --out holds each run folder whole (no shared file system)
+    assert all((out / "runs").rglob("CartPole-v1.zip"))
+    print({key: r["node_id"][:8] for key, r in results.items()})
+
+
+def test_a_lost_node_costs_only_its_runs_in_flight(cluster, local, tmp_path):
+    out = tmp_path / "ray"
+    driver = subprocess.Popen(_command(out, "--ray", cluster.address), env=cluster.env, stdout=subprocess.PIPE,
+                              stderr=subprocess.STDOUT, text=True)
+    try:
+        # Wait for a training run under the second node (a descendant of its raylet), then kill that node
+        deadline = time.time() + 300
+        while time.time() < deadline:
+            table = _processes()
+            node = {pid for pid, (_, cmdline) in table.items() if str(cluster.root / "node") in cmdline and "raylet" in cmdline}
+            if any("sb3_pg train" in table[pid][1] for pid in descendants(node, table) if pid in table):
+                break
+            time.sleep(0.2)
+        else:
+            pytest.fail("no run reached the second node")
+        killed = cluster.kill_second_node()
+        assert killed
+        output, _ = driver.communicate(timeout=600)
+    finally:
+        if driver.poll() is None:
+            driver.kill()
+    assert driver.returncode == 0, output[-3000:]
+    results = _results(out)
+    # Complete: every run finished, the lost ones again on the node left, with the same results
+    assert len(results) == 4
+    assert _final_returns(out) == _final_returns(local)
+    print({key: r["node_id"][:8] for key, r in results.items()})
