@@ -68,6 +68,28 @@ def test_a_grid_on_two_nodes_equals_the_local_grid(cluster, local, tmp_path):
     print({key: r["node_id"][:8] for key, r in results.items()})
 
 
+def test_optuna_workers_as_ray_tasks_share_one_postgresql_study(cluster, tmp_path):
+    import optuna
+
+    from tests.postgres import postgres_server
+
+    with postgres_server(port=54331) as url:
+        tuned = subprocess.run(
+            [sys.executable, "-m", "sb3_pg", "tune", "--ray", cluster.address, "--workers", "2", "--storage", url,
+             "--study-name", "on-ray", "--", "--algo", "sb3pg_trpo", "--env", "CartPole-v1", "--n-trials", "1",
+             "--max-total-trials", "2", "-n", "512", "--n-evaluations", "1", "--eval-episodes", "2", "--sampler", "random",
+             "--pruner", "none", "--no-optim-plots", "--num-threads", "1", "-params", "n_envs:1"],
+            env=cluster.env, capture_output=True, text=True, timeout=600, cwd=tmp_path)
+        assert tuned.returncode == 0, tuned.stdout[-3000:] + tuned.stderr[-3000:]
+        study = optuna.load_study(study_name="on-ray", storage=url)
+        complete = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
+        assert len(complete) == 2 and complete[0].params != complete[1].params
+        assert f"best trial {study.best_trial.number}: value {study.best_trial.value}" in tuned.stdout
+        workers = [line for line in tuned.stdout.splitlines() if line.startswith("worker ")]
+        assert len(workers) == 2 and all(line.endswith("exit 0") for line in workers)
+        print("\n".join(workers))
+
+
 def test_a_lost_node_costs_only_its_runs_in_flight(cluster, local, tmp_path):
     out = tmp_path / "ray"
     driver = subprocess.Popen(_command(out, "--ray", cluster.address), env=cluster.env, stdout=subprocess.PIPE,

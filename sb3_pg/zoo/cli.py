@@ -11,6 +11,8 @@ registered, every rl_zoo3 flag passed through.
     sb3-pg experiments              list the thesis experiments by name
     sb3-pg benchmark --runs table4.2-cartpole fig2.6-cartpole-adam --seeds 0 1 2 --n-jobs 2 --out bench
     sb3-pg speed --envs CartPole-v1 HalfCheetah-v5 --scaling
+    sb3-pg benchmark ... --ray auto --checkpoint-freq 100000   runs as Ray tasks, resumable after a crash
+    sb3-pg tune --ray auto --workers 8 --storage URL --study-name S -- --algo sb3pg_trpo --env CartPole-v1 --n-trials 10
 
 Bad input (unknown algorithm, env or experiment, a misspelt hyperparameter, a missing config)
 prints one line naming the problem and exits with status 2, before anything is written.
@@ -203,6 +205,7 @@ COMMANDS: dict[str, Callable[[list[str]], None]] = {
     "experiments": list_experiments,
     "benchmark": lambda argv: __import__("sb3_pg.zoo.benchmark", fromlist=["main"]).main(argv),
     "speed": lambda argv: __import__("sb3_pg.zoo.speed", fromlist=["main"]).main(argv),
+    "tune": lambda argv: __import__("sb3_pg.zoo.tune", fromlist=["main"]).main(argv),
 }
 
 
@@ -218,7 +221,7 @@ def main(argv: list[str] | None = None) -> None:
         print(__doc__.strip())
         print("\ncommands:", ", ".join(COMMANDS))
         print("train, enjoy, record_video, record_training and the plot commands take rl_zoo3's flags "
-              "(`sb3-pg train -h`); benchmark and speed take their own (`sb3-pg benchmark -h`)")
+              "(`sb3-pg train -h`); benchmark, speed and tune take their own (`sb3-pg benchmark -h`)")
         return
     if not argv or argv[0].startswith("-"):
         argv = ["train", *DEFAULT_TRAIN_ARGS, *argv]
