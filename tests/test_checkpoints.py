@@ -89,6 +89,8 @@ def test_a_run_killed_mid_way_resumes_from_its_checkpoint(tmp_path):
         lines = monitor.read_text().splitlines()
         assert lines[0].startswith("#") and lines[1] == "r,l,t" and "r,l,t" not in lines[2:]
         assert len(lines) - 2 >= checkpoint.monitor_lines[monitor.name] - 2
+    # Finished: the final model saved, the checkpoint gone
+    assert (run / "CartPole-v1.zip").exists() and not (run / "checkpoint.json").exists() and not list(run.glob("checkpoint-*"))
     result = json.loads((run.parents[2] / "result.json").read_text())
     assert result["timesteps"] == BATCH * n_iterations and result["iterations"] == n_iterations and result["resumes"] == 1
 

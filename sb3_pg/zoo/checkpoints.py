@@ -141,6 +141,13 @@ def save_checkpoint(model: BaseAlgorithm, run: Path, env_name: str, progress_csv
     return final
 
 
+def remove_checkpoint(run: Path) -> None:
+    """Remove a finished run's checkpoint: the pointer first, so that no half-removed one is ever named."""
+    (run / POINTER).unlink(missing_ok=True)
+    for stale in [*run.glob("checkpoint-*"), *run.glob(".checkpoint-*.tmp")]:
+        shutil.rmtree(stale, ignore_errors=True)
+
+
 def read_state(folder: Path) -> CheckpointState:
     return CheckpointState(**json.loads((folder / "state.json").read_text()))
 

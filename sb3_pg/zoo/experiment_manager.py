@@ -20,6 +20,7 @@ from sb3_pg.zoo.checkpoints import (
     ResumedLogger,
     checkpoint_folder,
     read_state,
+    remove_checkpoint,
     restore_logs,
     resumable_run,
 )
@@ -110,6 +111,12 @@ class SB3PGExperimentManager(ExperimentManager):
                     callback.on_training_end()  # close the bar
             if model.env is not None:
                 model.env.close()
+
+    def save_trained_model(self, model: BaseAlgorithm) -> None:
+        super().save_trained_model(model)
+        # The final model is saved: the run needs its checkpoint no more
+        if self.checkpoint_freq:
+            remove_checkpoint(Path(self.save_path))
 
     def setup_experiment(self):
         if self.resumed is not None:
