@@ -110,6 +110,10 @@ sb3-pg benchmark --out $B/batched_rollout --n-jobs $JOBS --seeds 0 1 2 3 4 5 6 7
   sb3pg_trpo:CartPole-v1@$Z/sb3pg_trpo.yml "sb3pg_trpo:CartPole-v1@$Z/sb3pg_trpo.yml+batched_rollout=False" \
   sb3pg_trpo:Pendulum-v1@$Z/sb3pg_trpo.yml
 
+# A MuJoCo 1M run killed with SIGKILL after its checkpoint past 500k steps and resumed (issue 20)
+python scripts/kill_and_resume.py --out $B/resume --kill-after 500000 -- --runs sb3pg_trpo:Hopper-v5 --seeds 0 \
+  --x-axis timesteps --eval-episodes 10 --checkpoint-freq 100000
+
 # Speed (one process; see docs/benchmarks.md for the machine's load when it was run)
 sb3-pg speed --envs CartPole-v1 HalfCheetah-v5 --iterations 10 --scaling --out $B/speed
 sb3-pg speed --envs CartPole-v1 --iterations 10 --episodes --out $B/speed_episodes

@@ -1,0 +1,39 @@
+!!python/object/apply:collections.OrderedDict
+- - - batch_size
+    - 1024
+  - - cg_damping
+    - 0.1
+  - - cg_max_steps
+    - 10
+  - - gae_lambda
+    - 0.95
+  - - gamma
+    - 0.99
+  - - learning_rate
+    - lin_1e-3
+  - - line_search_max_iter
+    - 10
+  - - line_search_shrinking_factor
+    - 0.8
+  - - n_critic_updates
+    - 20
+  - - n_envs
+    - 16
+  - - n_steps
+    - 64
+  - - n_timesteps
+    - 1000000.0
+  - - normalize
+    - true
+  - - normalize_advantage
+    - true
+  - - policy
+    - MlpPolicy
+  - - policy_kwargs
+    - dict(log_std_init=-0.5)
+  - - target_kl
+    - 0.01
+  - - value_fitter
+    - adam
+  - - value_target
+    - lambda_return
