@@ -31,3 +31,12 @@ def test_lowest_versions_are_the_lower_bounds():
     # FloatSchedule, which the algorithms import, first exists in stable-baselines3 2.7.0
     assert pins["stable-baselines3"] == "2.7.0" and pins["sb3-contrib"] == "2.7.0"
     assert {"gymnasium", "torch", "numpy", "tensorboard", "tqdm", "rich"} <= set(pins)
+
+
+def test_benchmark_ray_without_ray_names_the_extra(tmp_path):
+    pytest.importorskip("rl_zoo3")  # the command's own extra first (the lowest-versions step has none)
+    code = ("import sys; sys.modules['ray'] = None; from sb3_pg.zoo.cli import main; "
+            f"main(['benchmark', '--ray', 'auto', '--runs', 'sb3pg_trpo:CartPole-v1', '--out', {str(tmp_path)!r}])")
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 2
+    assert result.stderr == 'sb3-pg: error: --ray needs Ray: pip install "sb3-pg[ray]"\n'
