@@ -90,6 +90,48 @@ def test_optuna_workers_as_ray_tasks_share_one_postgresql_study(cluster, tmp_pat
         print("\n".join(workers))
 
 
+def test_a_killed_driver_resumes_the_grid_from_the_checkpoints_it_holds(cluster, tmp_path):
+    import os
+    import signal
+
+    out = tmp_path / "ray"
+    command = _command(out, "--ray", cluster.address, "--checkpoint-freq", "1024")
+    driver = subprocess.Popen(command, env=cluster.env, start_new_session=True, stdout=subprocess.DEVNULL,
+                              stderr=subprocess.DEVNULL)
+    try:
+        # Killed once the driver holds a checkpoint of some run past 2048 steps
+        deadline = time.time() + 300
+        while time.time() < deadline:
+            held = [json.loads(p.read_text())["num_timesteps"] for p in out.glob("runs/*/*/seed*/zoo/*/*/checkpoint.json")]
+            if any(steps >= 2048 for steps in held):
+                break
+            assert driver.poll() is None
+            time.sleep(0.2)
+        else:
+            pytest.fail("no checkpoint reached the driver")
+    finally:
+        if driver.poll() is None:
+            os.killpg(driver.pid, signal.SIGKILL)
+        driver.wait()
+    unfinished = {p.parents[3].name for p in out.glob("runs/*/*/seed*/zoo/*/*/checkpoint.json")
+                  if not (p.parents[3] / "result.json").exists()}
+    assert unfinished
+    # The same command again: the runs it held checkpoints of resume from them, the others start
+    subprocess.run(command, env=cluster.env, check=True, capture_output=True, timeout=600)
+    results = _results(out)
+    assert len(results) == 4
+    resumed = [r for r in results.values() if r["resumes"] >= 1]
+    assert resumed
+    for label, seed in results:
+        (progress,) = out.glob(f"runs/*/CartPole-v1/seed{seed}/zoo/{label.split(':')[0]}/*/progress.csv")
+        rows = [line.split(",") for line in progress.read_text().splitlines()]
+        iterations = [int(row[rows[0].index("time/iterations")]) for row in rows[1:] if row[rows[0].index("time/iterations")]]
+        assert iterations == list(range(1, 13)), (label, seed)  # 6144 / 512 steps, each row once
+    # Nothing of the killed grid runs on (Ray ends a dead driver's tasks, and their training processes)
+    table = _processes()
+    assert not [pid for pid, (_, cmdline) in table.items() if "sb3_pg train" in cmdline and "sb3pg-run-" in cmdline]
+
+
 def test_a_lost_node_costs_only_its_runs_in_flight(cluster, local, tmp_path):
     out = tmp_path / "ray"
     driver = subprocess.Popen(_command(out, "--ray", cluster.address), env=cluster.env, stdout=subprocess.PIPE,
