@@ -50,6 +50,37 @@ def pack(folder: Path) -> bytes:
     return buffer.getvalue()
 
 
+def _checkpoint_whole(data: bytes) -> bool:
+    """:return: whether a packed run folder holds the whole checkpoint its pointer names (or has none)"""
+    with tarfile.open(fileobj=io.BytesIO(data), mode="r:gz") as archive:
+        names = set(archive.getnames())
+        pointers = [name for name in names if Path(name).name == POINTER]
+        for pointer in pointers:
+            extracted = archive.extractfile(pointer)
+            assert extracted is not None
+            folder = str(Path(pointer).parent / json.loads(extracted.read())["folder"])
+            if not {f"{folder}/model.zip", f"{folder}/state.json"} <= names:
+                return False
+    return True
+
+
+def pack_running(folder: Path, tries: int = 50) -> bytes | None:
+    """
+    :func:`pack` of a run folder while its run goes on: packed again until the archive holds the
+    checkpoint its pointer names whole (a new one may replace it, and the old one go, mid-pack)
+    :return: the archive, or ``None`` after ``tries`` tries
+    """
+    for _ in range(tries):
+        try:
+            data = pack(folder)
+        except FileNotFoundError:  # a file removed while packing
+            continue
+        if _checkpoint_whole(data):
+            return data
+        threading.Event().wait(0.1)
+    return None
+
+
 def unpack(data: bytes, folder: Path) -> None:
     """Replace ``folder`` by the packed one: unpacked beside it first, then swapped in by renames."""
     incoming = folder.with_name(folder.name + ".incoming")
@@ -97,8 +128,10 @@ def _send_checkpoints(ray: Any, store: Any, key: str, folder: Path, stop: thread
     while not stop.wait(POLL_SECONDS):
         pointers = list(folder.glob(f"zoo/*/*/{POINTER}"))
         if pointers and pointers[0].read_text() != seen:
-            seen = pointers[0].read_text()
-            ray.get(store.keep.remote(key, pack(folder)))
+            data = pack_running(folder)
+            if data is not None:
+                seen = pointers[0].read_text()
+                ray.get(store.keep.remote(key, data))
 
 
 def train_on_node(spec_text: str, seed: int, n_timesteps: int | None, checkpoint_freq: int, store: Any) -> dict[str, Any]:
