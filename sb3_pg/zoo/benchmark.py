@@ -145,8 +145,11 @@ def run_one(out: Path, spec: Spec, seed: int, n_timesteps: int | None, checkpoin
     attempts_path = folder / "attempts.json"
     attempts = json.loads(attempts_path.read_text()) if attempts_path.exists() else []
     if attempts and attempts[-1]["seconds"] is None:
-        last_write = max(path.stat().st_mtime for path in folder.rglob("*") if path.is_file())
-        attempts[-1]["seconds"] = max(0.0, last_write - attempts[-1]["started"])
+        # Until its last checkpoint (the work after it is done again), else its last write
+        pointers = [json.loads(p.read_text()) for p in folder.glob(f"zoo/*/*/{CHECKPOINT_POINTER}")]
+        saved = [p["saved_at"] for p in pointers if "saved_at" in p]
+        last = saved[0] if saved else max(path.stat().st_mtime for path in folder.rglob("*") if path.is_file())
+        attempts[-1]["seconds"] = max(0.0, last - attempts[-1]["started"])
     attempts.append({"started": time.time(), "seconds": None})
     attempts_path.write_text(json.dumps(attempts))
     with open(folder / "stdout.txt", "a") as log:

@@ -24,6 +24,7 @@ import csv
 import json
 import os
 import shutil
+import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -133,7 +134,9 @@ def save_checkpoint(model: BaseAlgorithm, run: Path, env_name: str, progress_csv
     final = run / name
     shutil.rmtree(final, ignore_errors=True)
     os.replace(building, final)
-    _replace_atomically(run / POINTER, json.dumps({"folder": name, "num_timesteps": model.num_timesteps}))
+    # saved_at: what a killed attempt ran until, for its wall time (file times change with a checkout)
+    pointer = {"folder": name, "num_timesteps": model.num_timesteps, "saved_at": time.time()}
+    _replace_atomically(run / POINTER, json.dumps(pointer))
     # The previous checkpoint, and any a kill left half made
     for stale in [*run.glob("checkpoint-*"), *run.glob(".checkpoint-*.tmp")]:
         if stale != final:
