@@ -1,7 +1,10 @@
 """Test helpers: set-ups, loggers, features extractors and the small envs several test modules use."""
 
+import time
+
 import gymnasium as gym
 import numpy as np
+import pytest
 import torch as th
 from stable_baselines3.common.logger import KVWriter, Logger
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
@@ -12,6 +15,18 @@ def collect_one_rollout(model):
     model._setup_learn(10**6, None)
     model.collect_rollouts(model.env, model._init_callback(None), model.rollout_buffer, model.n_steps)
     return model
+
+
+def wait_until(condition, timeout: float, process=None, what: str = "the condition") -> None:
+    """Poll ``condition()`` until it holds; fail after ``timeout`` seconds, or if ``process`` (a Popen) ended first."""
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        if condition():
+            return
+        if process is not None and process.poll() is not None:
+            pytest.fail(f"the process ended (exit {process.returncode}) before {what}")
+        time.sleep(0.1)
+    pytest.fail(f"no {what} within {timeout} s")
 
 
 def critic_mse(model):

@@ -7,7 +7,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -15,6 +14,7 @@ import pytest
 
 from sb3_pg import VanillaPG
 from sb3_pg.zoo.checkpoints import checkpoint_folder, read_state, save_checkpoint
+from tests.helpers import wait_until
 
 BUDGET, FREQ = 40_960, 4_000
 # A linear learning rate, so that the schedule's continuation shows in train/learning_rate
@@ -26,6 +26,11 @@ def _benchmark(out: Path, **popen) -> subprocess.Popen:
     command = [sys.executable, "-m", "sb3_pg", "benchmark", "--runs", SPEC, "--seeds", "0", "-n", str(BUDGET),
                "--checkpoint-freq", str(FREQ), "--out", str(out)]
     return subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, **popen)
+
+
+def _checkpoint_steps(out: Path) -> int:
+    pointers = list(out.glob("runs/*/CartPole-v1/seed0/zoo/sb3pg_vpg/CartPole-v1_*/checkpoint.json"))
+    return json.loads(pointers[0].read_text())["num_timesteps"] if pointers else 0
 
 
 def _run_folder(out: Path) -> Path:
@@ -47,16 +52,8 @@ def test_a_run_killed_mid_way_resumes_from_its_checkpoint(tmp_path):
     # Killed with SIGKILL, with its training process, once a checkpoint past 8k steps exists: the
     # process group is the one this test started (start_new_session), no other
     first = _benchmark(out, start_new_session=True)
-    deadline = time.time() + 240
     try:
-        while time.time() < deadline:
-            runs = list(out.glob("runs/*/CartPole-v1/seed0/zoo/sb3pg_vpg/CartPole-v1_*/checkpoint.json"))
-            if runs and json.loads(runs[0].read_text())["num_timesteps"] >= 8_000:
-                break
-            assert first.poll() is None, first.stderr.read() if first.stderr else ""
-            time.sleep(0.05)
-        else:
-            pytest.fail("no checkpoint within 240 s")
+        wait_until(lambda: _checkpoint_steps(out) >= 8_000, 240, first, "checkpoint past 8k steps")
     finally:
         if first.poll() is None:
             os.killpg(first.pid, signal.SIGKILL)

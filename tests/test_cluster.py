@@ -4,11 +4,11 @@ node costs only its runs in flight, and the results equal a local run's."""
 import json
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
 
+from tests.helpers import wait_until
 from tests.ray_cluster import RayCluster, _processes, descendants
 
 pytest.importorskip("ray")
@@ -35,6 +35,12 @@ def _command(out: Path, *extra: str) -> list[str]:
 
 def _results(out: Path) -> dict[tuple[str, int], dict]:
     return {(r["label"], r["seed"]): r for r in (json.loads(p.read_text()) for p in out.glob("runs/*/*/seed*/result.json"))}
+
+
+def _training_on_second_node(cluster: RayCluster) -> bool:
+    table = _processes()
+    node = {pid for pid, (_, cmdline) in table.items() if str(cluster.root / "node") in cmdline and "raylet" in cmdline}
+    return any("sb3_pg train" in table[pid][1] for pid in descendants(node, table) if pid in table)
 
 
 def _final_returns(out: Path) -> dict[tuple[str, int], str]:
@@ -100,15 +106,8 @@ def test_a_killed_driver_resumes_the_grid_from_the_checkpoints_it_holds(cluster,
                               stderr=subprocess.DEVNULL)
     try:
         # Killed once the driver holds a checkpoint of some run past 2048 steps
-        deadline = time.time() + 300
-        while time.time() < deadline:
-            held = [json.loads(p.read_text())["num_timesteps"] for p in out.glob("runs/*/*/seed*/zoo/*/*/checkpoint.json")]
-            if any(steps >= 2048 for steps in held):
-                break
-            assert driver.poll() is None
-            time.sleep(0.2)
-        else:
-            pytest.fail("no checkpoint reached the driver")
+        held = lambda: [json.loads(p.read_text())["num_timesteps"] for p in out.glob("runs/*/*/seed*/zoo/*/*/checkpoint.json")]  # noqa: E731
+        wait_until(lambda: any(steps >= 2048 for steps in held()), 300, driver, "checkpoint at the driver")
     finally:
         if driver.poll() is None:
             os.killpg(driver.pid, signal.SIGKILL)
@@ -138,15 +137,7 @@ def test_a_lost_node_costs_only_its_runs_in_flight(cluster, local, tmp_path):
                               stderr=subprocess.STDOUT, text=True)
     try:
         # Wait for a training run under the second node (a descendant of its raylet), then kill that node
-        deadline = time.time() + 300
-        while time.time() < deadline:
-            table = _processes()
-            node = {pid for pid, (_, cmdline) in table.items() if str(cluster.root / "node") in cmdline and "raylet" in cmdline}
-            if any("sb3_pg train" in table[pid][1] for pid in descendants(node, table) if pid in table):
-                break
-            time.sleep(0.2)
-        else:
-            pytest.fail("no run reached the second node")
+        wait_until(lambda: _training_on_second_node(cluster), 300, driver, "run on the second node")
         killed = cluster.kill_second_node()
         assert killed
         output, _ = driver.communicate(timeout=600)
