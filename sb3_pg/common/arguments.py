@@ -89,8 +89,9 @@ class OptionRule:
     keys: tuple[str, ...]
     applies: Callable[[Mapping[str, Any]], bool]
     holds: Callable[[Mapping[str, Any]], bool]
-    #: The error, formatted with the arguments
+    #: The error, formatted with the arguments and what ``details`` derives from them
     message: str
+    details: Callable[[Mapping[str, Any]], dict[str, Any]] = lambda arguments: {}
 
 
 def _own_rollout(arguments: Mapping[str, Any]) -> bool:
@@ -125,7 +126,9 @@ OPTION_RULES: tuple[OptionRule, ...] = (
                ("value_target", "critic_time_feature", "rollout_buffer_class"),
                lambda a: a["value_target"] == "discounted_return" or a["critic_time_feature"], _pg_buffer,
                "{needs_buffer} needs a rollout buffer derived from sb3_pg.common.buffers.PGRolloutBuffer or "
-               "PGDictRolloutBuffer, got {rollout_buffer_class.__name__}"),
+               "PGDictRolloutBuffer, got {rollout_buffer_class.__name__}",
+               lambda a: {"needs_buffer": "critic_time_feature=True" if a["critic_time_feature"]
+                          else "value_target='discounted_return'"}),
     OptionRule("a critic learning rate", "value_fitter='adam'",
                ("critic_rate", "critic_rate_name", "value_fitter"),
                lambda a: a["critic_rate"] is not None, lambda a: a["value_fitter"] == "adam",
@@ -149,9 +152,7 @@ def check_option_combinations(arguments: Mapping[str, Any]) -> None:
     """:raises InvalidArgumentError: for the first rule of :data:`OPTION_RULES` the arguments break"""
     for rule in OPTION_RULES:
         if all(key in arguments for key in rule.keys) and rule.applies(arguments) and not rule.holds(arguments):
-            time_feature = arguments.get("critic_time_feature")
-            needs_buffer = "critic_time_feature=True" if time_feature else "value_target='discounted_return'"
-            raise InvalidArgumentError(rule.message.format(needs_buffer=needs_buffer, **arguments))
+            raise InvalidArgumentError(rule.message.format(**rule.details(arguments), **arguments))
 
 
 def check_policy_gradient_arguments(arguments: Mapping[str, Any]) -> None:

@@ -11,10 +11,11 @@ import torch as th
 import torch.nn.functional as F
 from stable_baselines3.common.policies import ActorCriticPolicy
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
-from stable_baselines3.common.utils import FloatSchedule, update_learning_rate
+from stable_baselines3.common.utils import update_learning_rate
 
 from sb3_pg.common.flat import assign_flat_parameters, flat_parameters
 from sb3_pg.common.policy_parts import critic_parameters, observation_rows, predict_values_for_fit
+from sb3_pg.common.schedules import as_schedule
 
 #: The Adam critic's learning rate when none is given (sb3-contrib's TRPO default)
 ADAM_CRITIC_LEARNING_RATE = 1e-3
@@ -127,7 +128,7 @@ class CriticFit:
             self.optimizer = th.optim.LBFGS(self.params, lr=1.0, max_iter=n_updates, line_search_fn="strong_wolfe")
         else:
             rate = ADAM_CRITIC_LEARNING_RATE if learning_rate is None else learning_rate
-            self.learning_rate_schedule = FloatSchedule(float(rate) if not callable(rate) else rate)
+            self.learning_rate_schedule = as_schedule(rate)
             self.optimizer = make_adam(self.params, lr=self.learning_rate_schedule(1.0))
 
     def fit(self, observations: PyTorchObs, targets: th.Tensor, old_values: th.Tensor, n_updates: int, batch_size: int,

@@ -80,6 +80,11 @@ def resumable_run(log_path: Path, env_name: str) -> Path | None:
     return latest if checkpoint_folder(latest) is not None and not finished else None
 
 
+def _checkpoint_folders(run: Path) -> list[Path]:
+    """:return: every checkpoint folder of ``run``, whole or half made"""
+    return [*run.glob("checkpoint-*"), *run.glob(".checkpoint-*.tmp")]
+
+
 def _monitor_files(run: Path) -> list[Path]:
     return sorted(run.glob("*monitor.csv"))
 
@@ -138,7 +143,7 @@ def save_checkpoint(model: BaseAlgorithm, run: Path, env_name: str, progress_csv
     pointer = {"folder": name, "num_timesteps": model.num_timesteps, "saved_at": time.time()}
     _replace_atomically(run / POINTER, json.dumps(pointer))
     # The previous checkpoint, and any a kill left half made
-    for stale in [*run.glob("checkpoint-*"), *run.glob(".checkpoint-*.tmp")]:
+    for stale in _checkpoint_folders(run):
         if stale != final:
             shutil.rmtree(stale, ignore_errors=True)
     return final
@@ -147,7 +152,7 @@ def save_checkpoint(model: BaseAlgorithm, run: Path, env_name: str, progress_csv
 def remove_checkpoint(run: Path) -> None:
     """Remove a finished run's checkpoint: the pointer first, so that no half-removed one is ever named."""
     (run / POINTER).unlink(missing_ok=True)
-    for stale in [*run.glob("checkpoint-*"), *run.glob(".checkpoint-*.tmp")]:
+    for stale in _checkpoint_folders(run):
         shutil.rmtree(stale, ignore_errors=True)
 
 

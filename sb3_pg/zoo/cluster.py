@@ -127,10 +127,11 @@ def _send_checkpoints(ray: Any, store: Any, key: str, folder: Path, stop: thread
     seen = None
     while not stop.wait(POLL_SECONDS):
         pointers = list(folder.glob(f"zoo/*/*/{POINTER}"))
-        if pointers and pointers[0].read_text() != seen:
+        pointer = pointers[0].read_text() if pointers else None
+        if pointer is not None and pointer != seen:
             data = pack_running(folder)
             if data is not None:
-                seen = pointers[0].read_text()
+                seen = pointer  # at least this one (a newer one taken mid-pack goes again next time)
                 ray.get(store.keep.remote(key, data))
 
 
