@@ -70,6 +70,12 @@ class VanillaPG(PolicyGradientBase):
         does not (the thesis's code). The critic's MLP is rebuilt one input wider, so SB3's
         ``policy.predict_values`` / ``evaluate_actions`` / ``forward`` no longer apply to it
         (``predict`` does). Needs the batched rollout and an env with a step limit
+    :param overlap_critic_fit: Fit the critic to batch ``k`` in a worker thread while batch
+        ``k + 1`` is collected (the batched rollout needs the critic only after its last step):
+        the same numbers as fitting first, in less wall time on a machine with a second core.
+        Off, with a warning, where it would not give the same numbers (``batched_rollout=False``,
+        a policy with dropout or batch norm). During a rollout the model's critic is the one the
+        previous batch's advantages were computed with; ``save`` waits for the fit first
     :param rollout_buffer_class: Rollout buffer class to use. If ``None``, it will be automatically selected.
     :param rollout_buffer_kwargs: Keyword arguments to pass to the rollout buffer on creation.
     :param stats_window_size: Window size for the rollout logging, specifying the number of episodes to average
@@ -107,6 +113,7 @@ class VanillaPG(PolicyGradientBase):
         clip_actions: bool = True,
         bootstrap_time_limits: bool = True,
         critic_time_feature: bool = False,
+        overlap_critic_fit: bool = True,
         rollout_buffer_class: type[RolloutBuffer] | None = None,
         rollout_buffer_kwargs: dict[str, Any] | None = None,
         stats_window_size: int = 100,
@@ -143,6 +150,7 @@ class VanillaPG(PolicyGradientBase):
             clip_actions=clip_actions,
             bootstrap_time_limits=bootstrap_time_limits,
             critic_time_feature=critic_time_feature,
+            overlap_critic_fit=overlap_critic_fit,
             rollout_buffer_class=rollout_buffer_class,
             rollout_buffer_kwargs=rollout_buffer_kwargs,
             stats_window_size=stats_window_size,

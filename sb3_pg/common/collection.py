@@ -53,7 +53,14 @@ def add_timeout_bootstraps(
     rewards[index] += gamma * values.cpu().numpy()
 
 
-class BatchedRolloutMixin(OnPolicyAlgorithm):
+class CriticAfterSteps(OnPolicyAlgorithm):
+    """What both collectors share: they use the critic only after the last step, once :meth:`_finish_critic_fit` returns."""
+
+    def _finish_critic_fit(self) -> None:
+        """Wait for a critic fit running beside the rollout, if one is (the algorithm's base runs them)."""
+
+
+class BatchedRolloutMixin(CriticAfterSteps):
     """``n_steps`` per env with the actor alone each step (:meth:`_collect_batched`)."""
 
     clip_actions: bool
@@ -113,6 +120,7 @@ class BatchedRolloutMixin(OnPolicyAlgorithm):
             self._last_episode_starts = dones
             clock.tick(dones)
 
+        self._finish_critic_fit()  # the critic fitted on the previous batch, from here on
         fill_values_and_log_probs(self.policy, rollout_buffer, self.action_space)
         if timeouts:
             rows, envs, terminal, terminal_steps = zip(*timeouts, strict=True)
@@ -151,7 +159,7 @@ class EpisodeSteps:
         self.episode_steps.append(episode_steps)
 
 
-class EpisodeBatchMixin(OnPolicyAlgorithm):
+class EpisodeBatchMixin(CriticAfterSteps):
     """Batches of exactly ``batch_episodes`` whole episodes (:meth:`_collect_episodes`)."""
 
     batch_episodes: int | None
@@ -264,6 +272,7 @@ class EpisodeBatchMixin(OnPolicyAlgorithm):
         clock = self.episode_clock
         if clock.time_limit is not None:
             buffer.time_features[:, 0] = clock.time(episode_steps)  # type: ignore[attr-defined]
+        self._finish_critic_fit()  # the critic fitted on the previous batch, from here on
         fill_values_and_log_probs(self.policy, buffer, self.action_space)
         if steps.terminal:
             row_of = {(int(t), int(e)): row for row, (e, t) in enumerate(order)}
@@ -287,5 +296,6 @@ class RolloutCollection(BatchedRolloutMixin, EpisodeBatchMixin):
         if self.batch_episodes is not None:
             return self._collect_episodes(env, callback)
         if not self.batched_rollout:
+            self._finish_critic_fit()  # SB3's rollout runs the critic at every step
             return super().collect_rollouts(env, callback, rollout_buffer, n_rollout_steps)
         return self._collect_batched(env, callback, rollout_buffer, n_rollout_steps)

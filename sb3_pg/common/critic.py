@@ -5,6 +5,7 @@ builds the critic's optimizer and fits one batch.
 """
 
 import math
+from dataclasses import dataclass, fields
 from typing import Any
 
 import torch as th
@@ -72,9 +73,18 @@ def make_adam(params: list[th.nn.Parameter], lr: float) -> th.optim.Adam:
         return th.optim.Adam(params, lr=lr)
 
 
+def shuffled_orders(n: int, n_epochs: int, device: th.device | str = "cpu") -> list[th.Tensor]:
+    """
+    :return: one random permutation of ``range(n)`` per epoch of the Adam fit, drawn from torch's
+        global generator in epoch order (the fit draws nothing else, so drawing them all first
+        consumes the generator exactly as drawing each at its epoch's start)
+    """
+    return [th.randperm(n, device=device) for _ in range(n_epochs)]
+
+
 def fit_minibatch_adam(
     policy: ActorCriticPolicy, optimizer: th.optim.Optimizer, obs: PyTorchObs, targets: th.Tensor, n_epochs: int,
-    batch_size: int, time_feature: th.Tensor | None = None
+    batch_size: int, time_feature: th.Tensor | None = None, orders: list[th.Tensor] | None = None
 ) -> None:
     """
     ``n_epochs`` passes over the batch in shuffled minibatches of ``batch_size`` (the last one
@@ -88,11 +98,15 @@ def fit_minibatch_adam(
     :param n_epochs: Passes over the batch
     :param batch_size: Minibatch size
     :param time_feature: ``t / T`` of each observation, or ``None`` (see :func:`value_loss`)
+    :param orders: Each epoch's shuffle (:func:`shuffled_orders`); ``None``: drawn here
     """
     n = len(targets)
-    for _ in range(n_epochs):
+    if orders is None:
+        orders = shuffled_orders(n, n_epochs, targets.device)
+    if len(orders) != n_epochs:
+        raise ValueError(f"fit_minibatch_adam needs one order per epoch: {n_epochs} epochs, {len(orders)} orders")
+    for order in orders:
         # Shuffled once per epoch, so that each minibatch is a slice (a view, no gather)
-        order = th.randperm(n, device=targets.device)
         shuffled_obs, shuffled_targets = observation_rows(obs, order), targets[order]
         shuffled_time = time_feature[order] if time_feature is not None else None
         for start in range(0, n, batch_size):
@@ -103,6 +117,24 @@ def fit_minibatch_adam(
                 policy, observation_rows(shuffled_obs, slice(start, end)), shuffled_targets[start:end], minibatch_time
             ).backward()
             optimizer.step()
+
+
+@dataclass
+class CriticBatch:
+    """
+    Everything one fit reads, gathered (and the Adam fit's shuffles drawn) before it starts: a fit
+    run in another thread then reads nothing that changes meanwhile, and draws no random numbers.
+    The arguments of :meth:`CriticFit.fit`.
+    """
+
+    observations: PyTorchObs
+    targets: th.Tensor
+    old_values: th.Tensor
+    n_updates: int
+    batch_size: int
+    progress_remaining: float
+    time_feature: th.Tensor | None
+    orders: list[th.Tensor] | None
 
 
 class CriticFit:
@@ -121,6 +153,7 @@ class CriticFit:
     def __init__(self, policy: ActorCriticPolicy, value_fitter: str, learning_rate: float | Schedule | None, n_updates: int):
         self.policy = policy
         self.value_fitter = value_fitter
+        self.n_updates = n_updates
         self.params = critic_parameters(policy)
         self.optimizer: th.optim.Optimizer
         if value_fitter == "lbfgs":
@@ -131,8 +164,13 @@ class CriticFit:
             self.learning_rate_schedule = as_schedule(rate)
             self.optimizer = make_adam(self.params, lr=self.learning_rate_schedule(1.0))
 
+    def fit_batch(self, batch: CriticBatch) -> dict[str, Any]:
+        """:meth:`fit` on a :class:`CriticBatch`"""
+        return self.fit(**{field.name: getattr(batch, field.name) for field in fields(batch)})
+
     def fit(self, observations: PyTorchObs, targets: th.Tensor, old_values: th.Tensor, n_updates: int, batch_size: int,
-            progress_remaining: float, time_feature: th.Tensor | None = None) -> dict[str, Any]:
+            progress_remaining: float, time_feature: th.Tensor | None = None,
+            orders: list[th.Tensor] | None = None) -> dict[str, Any]:
         """
         Fit the critic to ``targets``.
 
@@ -143,6 +181,8 @@ class CriticFit:
         :param batch_size: Adam's minibatch size
         :param progress_remaining: SB3's remaining progress, for the learning-rate schedule
         :param time_feature: ``t / T`` of each observation, for a critic that reads it
+        :param orders: The Adam fit's shuffle of each epoch (:func:`shuffled_orders`); ``None``:
+            drawn during the fit. L-BFGS uses none
         :return: the logs (``value_loss_before``, ``value_loss``, the Adam rate as
             ``critic_learning_rate``) and ``"skipped": True`` where the fit was undone
         """
@@ -161,7 +201,8 @@ class CriticFit:
         if self.value_fitter == "lbfgs":
             fit_full_batch_lbfgs(self.policy, self.optimizer, observations, targets, time_feature)  # type: ignore[arg-type]
         else:
-            fit_minibatch_adam(self.policy, self.optimizer, observations, targets, n_updates, batch_size, time_feature)
+            fit_minibatch_adam(self.policy, self.optimizer, observations, targets, n_updates, batch_size, time_feature,
+                               orders)
         with th.no_grad():
             loss_after = value_loss(self.policy, observations, targets, time_feature).item()
         if not math.isfinite(loss_after) or not bool(th.isfinite(flat_parameters(self.params)).all()):

@@ -9,6 +9,7 @@ its policy step (:meth:`PolicyGradientBase._policy_step`) and its argument check
 """
 
 import math
+import warnings
 from abc import abstractmethod
 from typing import Any, ClassVar, TypeVar
 
@@ -28,9 +29,10 @@ from sb3_pg.common.arguments import (
 )
 from sb3_pg.common.buffers import PGDictRolloutBuffer, PGRolloutBuffer
 from sb3_pg.common.collection import RolloutCollection
-from sb3_pg.common.critic import ADAM_CRITIC_LEARNING_RATE, CriticFit
+from sb3_pg.common.critic import ADAM_CRITIC_LEARNING_RATE, CriticBatch, CriticFit, shuffled_orders
 from sb3_pg.common.episode_clock import EpisodeClock
 from sb3_pg.common.flat import assign_flat_parameters, flat_parameters
+from sb3_pg.common.overlapped_fit import OverlappedCriticFit, overlap_blocker
 from sb3_pg.common.policy_parts import widen_critic_input
 from sb3_pg.common.schedules import StepSizeSchedule, as_schedule
 from sb3_pg.common.surrogate import PolicyBatch, policy_batch, surrogate_and_kl
@@ -84,6 +86,12 @@ class PolicyGradientBase(RolloutCollection):
         does not (the thesis's code). The critic's MLP is rebuilt one input wider, so SB3's
         ``policy.predict_values`` / ``evaluate_actions`` / ``forward`` no longer apply to it
         (``predict`` does). Needs the batched rollout and an env with a step limit
+    :param overlap_critic_fit: Fit the critic to batch ``k`` in a worker thread while batch
+        ``k + 1`` is collected (the batched rollout needs the critic only after its last step):
+        the same numbers as fitting first, in less wall time on a machine with a second core.
+        Off, with a warning, where it would not give the same numbers (``batched_rollout=False``,
+        a policy with dropout or batch norm). During a rollout the model's critic is the one the
+        previous batch's advantages were computed with; ``save`` waits for the fit first
     :param rollout_buffer_class: Rollout buffer class to use. If ``None``, it will be automatically selected.
     :param rollout_buffer_kwargs: Keyword arguments to pass to the rollout buffer on creation.
     :param stats_window_size: Window size for the rollout logging, specifying the number of episodes to average
@@ -128,6 +136,7 @@ class PolicyGradientBase(RolloutCollection):
         clip_actions: bool = True,
         bootstrap_time_limits: bool = True,
         critic_time_feature: bool = False,
+        overlap_critic_fit: bool = True,
         rollout_buffer_class: type[RolloutBuffer] | None = None,
         rollout_buffer_kwargs: dict[str, Any] | None = None,
         stats_window_size: int = 100,
@@ -162,6 +171,7 @@ class PolicyGradientBase(RolloutCollection):
         self.clip_actions = clip_actions
         self.bootstrap_time_limits = bootstrap_time_limits
         self.critic_time_feature = critic_time_feature
+        self.overlap_critic_fit = overlap_critic_fit
         self.normalize_advantage = normalize_advantage
         self.value_target = value_target
         self.value_fitter = value_fitter
@@ -209,6 +219,18 @@ class PolicyGradientBase(RolloutCollection):
             self.step_size_schedule = StepSizeSchedule(self.lr_schedule, self.step_schedule, self.schedule_delta)  # type: ignore[arg-type]
         critic_rate = self._critic_rate(self.learning_rate, self.critic_learning_rate)["critic_rate"]
         self.critic_fit = CriticFit(self.policy, self.value_fitter, critic_rate, self.n_critic_updates)
+        self.overlapped_fit = self._overlapped_fit()
+
+    def _overlapped_fit(self) -> OverlappedCriticFit | None:
+        """:return: the worker that fits the critic beside the next rollout, where ``overlap_critic_fit`` asks and it is exact"""
+        if not self.overlap_critic_fit:
+            return None
+        blocker = overlap_blocker(self.policy, self.batched_rollout)
+        if blocker is not None:
+            warnings.warn(f"overlap_critic_fit=True is off for this {type(self).__name__}: {blocker}. The critic is fitted "
+                          f"before the next rollout; pass overlap_critic_fit=False to say so", UserWarning, stacklevel=3)
+            return None
+        return OverlappedCriticFit(self.policy, self.critic_fit)
 
     def _setup_lr_schedule(self) -> None:
         # SB3's policy needs one, also where learning_rate is None (then: the Adam critic's default)
@@ -246,7 +268,7 @@ class PolicyGradientBase(RolloutCollection):
 
     def _excluded_save_params(self) -> list[str]:
         # Rebuilt by _setup_model at load, from the saved settings and the env
-        return [*super()._excluded_save_params(), "step_size_schedule", "critic_fit", "episode_clock"]
+        return [*super()._excluded_save_params(), "step_size_schedule", "critic_fit", "episode_clock", "overlapped_fit"]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         # The policy's own optimizer only where an algorithm steps it (VanillaPG adds it)
@@ -266,8 +288,14 @@ class PolicyGradientBase(RolloutCollection):
         # sets learning_rate 0 on load, and never trains)
         check_option_combinations({"value_fitter": self.value_fitter, **self._critic_rate(self.learning_rate,
                                                                                            self.critic_learning_rate)})
-        result = super().learn(total_timesteps=total_timesteps, callback=callback, log_interval=log_interval,  # type: ignore[arg-type]
-                               tb_log_name=tb_log_name, reset_num_timesteps=reset_num_timesteps, progress_bar=progress_bar)
+        try:
+            result = super().learn(total_timesteps=total_timesteps, callback=callback, log_interval=log_interval,  # type: ignore[arg-type]
+                                   tb_log_name=tb_log_name, reset_num_timesteps=reset_num_timesteps, progress_bar=progress_bar)
+        finally:
+            # The last batch's fit, also where a callback stopped the run or an error did
+            self._finish_critic_fit()
+            if self.overlapped_fit is not None:
+                self.overlapped_fit.close()
         # SB3 writes train/ values with the next iteration's rollout stats, so the last update's
         # diagnostics would never reach the logs (one-update runs would log none)
         if log_interval is not None and self.logger.name_to_value:
@@ -277,16 +305,40 @@ class PolicyGradientBase(RolloutCollection):
     def train(self) -> None:
         """
         One iteration of the thesis's algorithms: policy step on the whole batch, then the
-        baseline fit (which the advantages were computed with before it), then the logs.
+        baseline fit (which the advantages were computed with before it), then the logs. With
+        ``overlap_critic_fit`` the fit runs during the next rollout, which waits for it before
+        it computes its values (:meth:`_finish_critic_fit`); its logs join this update's.
         """
+        self._finish_critic_fit()  # none is pending here, unless train() is called twice in a row
         self.policy.set_training_mode(True)
         data = next(self.rollout_buffer.get(batch_size=None))
         batch, logs = self._policy_batch(data)
         logs.update(self._guarded_policy_step(batch, math.isfinite(logs["policy_loss"])))
-        # The same batch for the critic: one copy of the buffer an update, not two
-        logs.update(self._fit_value_function(data))
+        # Of the baseline the advantages were computed with (thesis eq. 2.14), before it is refitted
+        logs["explained_variance"] = float(explained_variance(self.rollout_buffer.values.flatten(),
+                                                              self.rollout_buffer.returns.flatten()))
         self._n_updates += 1
         self._record(logs)
+        # The same batch for the critic: one copy of the buffer an update, not two
+        if self.overlapped_fit is not None:
+            self.overlapped_fit.submit(self._critic_batch(data))
+        else:
+            self._fit_value_function(data)
+
+    def _finish_critic_fit(self) -> None:
+        """Wait for the critic fit running beside the rollout (if one is), take its result and log it."""
+        if self.overlapped_fit is not None and self.overlapped_fit.pending:
+            self._record_critic_fit(self.overlapped_fit.result())  # type: ignore[arg-type]  # pending: not None
+
+    def save(self, path: Any, exclude: Any = None, include: Any = None) -> None:
+        """SB3's ``save``, after the critic fit running beside the rollout (if one is) has ended: the model as a sequential fit leaves it."""
+        self._finish_critic_fit()
+        super().save(path, exclude=exclude, include=include)
+
+    def set_parameters(self, load_path_or_dict: Any, exact_match: bool = True, device: th.device | str = "auto") -> None:
+        """SB3's ``set_parameters``, after the critic fit running beside the rollout (if one is): it cannot overwrite them."""
+        self._finish_critic_fit()
+        super().set_parameters(load_path_or_dict, exact_match=exact_match, device=device)
 
     def _policy_batch(self, data: RolloutBufferSamples) -> tuple[PolicyBatch, dict[str, Any]]:
         return policy_batch(self.policy, data, self.action_space, self.normalize_advantage)
@@ -318,22 +370,35 @@ class PolicyGradientBase(RolloutCollection):
     def _surrogate_and_kl(self, batch: PolicyBatch) -> tuple[float, float]:
         return surrogate_and_kl(self.policy, batch)
 
-    def _fit_value_function(self, data: RolloutBufferSamples | None = None) -> dict[str, float]:
-        """Fit the critic to the batch's targets (the rollout buffer's by default); a non-finite result restores it."""
-        if data is None:
-            data = next(self.rollout_buffer.get(batch_size=None))
+    def _critic_batch(self, data: RolloutBufferSamples) -> CriticBatch:
+        """What the critic fit of this update reads, its Adam shuffles drawn now (from torch's generator, in the main thread)."""
         # The thesis's code mixes the old predictions into the targets (a damped fit)
         targets = data.returns
         if self.value_target_mixing > 0:
             targets = (1.0 - self.value_target_mixing) * data.returns + self.value_target_mixing * data.old_values
         time = data.time_features if self.critic_time_feature else None  # type: ignore[attr-defined]
-        logs = self.critic_fit.fit(data.observations, targets, data.old_values, self.n_critic_updates, self.batch_size,
-                                   self._schedule_progress, time)
+        orders = shuffled_orders(len(targets), self.n_critic_updates, targets.device) if self.value_fitter == "adam" else None
+        return CriticBatch(data.observations, targets, data.old_values, self.n_critic_updates, self.batch_size,
+                           self._schedule_progress, time, orders)
+
+    def _fit_value_function(self, data: RolloutBufferSamples | None = None) -> dict[str, Any]:
+        """
+        Fit the critic to the batch's targets (the rollout buffer's by default) now, and log it;
+        a non-finite result restores it.
+
+        :return: the fit's logs
+        """
+        if data is None:
+            data = next(self.rollout_buffer.get(batch_size=None))
+        return self._record_critic_fit(self.critic_fit.fit_batch(self._critic_batch(data)))
+
+    def _record_critic_fit(self, logs: dict[str, Any]) -> dict[str, Any]:
+        """Log one critic fit's result under ``train/``, counting it where it was undone; :return: its logs"""
         if logs.pop("skipped", False):
             self.n_skipped_value_fits += 1
-        buffer = self.rollout_buffer
-        # Of the baseline the advantages were computed with (thesis eq. 2.14)
-        logs["explained_variance"] = float(explained_variance(buffer.values.flatten(), buffer.returns.flatten()))
+        for key, value in logs.items():
+            self.logger.record(f"train/{key}", value)
+        self.logger.record("train/skipped_value_fits", self.n_skipped_value_fits)
         return logs
 
     def _record(self, logs: dict[str, Any]) -> None:
@@ -346,5 +411,4 @@ class PolicyGradientBase(RolloutCollection):
         if isinstance(log_std, nn.Parameter):
             self.logger.record("train/std", th.exp(log_std).mean().item())
         self.logger.record("train/skipped_policy_steps", self.n_skipped_policy_steps)
-        self.logger.record("train/skipped_value_fits", self.n_skipped_value_fits)
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
