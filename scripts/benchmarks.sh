@@ -68,6 +68,11 @@ sb3-pg benchmark --out $B/bipedalwalker --n-jobs $JOBS --seeds 1 2 3 4 5 6 --per
 sb3-pg benchmark --out $B/bipedalwalker --summarize-only --seeds 0 1 2 3 4 5 6 --per-seed --eval-episodes 10 \
   --runs table4.2-bipedalwalker
 
+# Thesis Table 4.3's Ant (Mlp:32-32:elu, delta 0.01, 16 envs x 625 = 10,000 steps, 1000
+# iterations: 10M steps a trial), 3 trials; checkpointed, resumed across sessions (issue 20)
+sb3-pg benchmark --out $B/ant_table4.3 --n-jobs $JOBS --seeds 0 1 2 --per-seed --eval-episodes 10 \
+  --checkpoint-freq 250000 --runs table4.3-ant
+
 # Our TRPO vs sb3-contrib's with rl-zoo's tuned settings (benchmark/*.yml), same budget and seeds
 Z=zoo_hyperparams/benchmark
 RUNS=()

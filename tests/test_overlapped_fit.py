@@ -5,7 +5,7 @@ of critic; a model that callbacks and ``save`` see whole; off, with a warning, w
 not be exact.
 """
 
-import threading
+import multiprocessing
 import warnings
 
 import numpy as np
@@ -114,8 +114,8 @@ def test_overlapped_fit_repeats_the_sequential_fit(case):
         assert "train/value_loss" in keys or row is rows[0]
         for key in keys:
             assert row[key] == sequential_row[key] or (np.isnan(row[key]) and np.isnan(sequential_row[key])), key
-    # The worker thread ends with learn()
-    assert not [t for t in threading.enumerate() if t.name.startswith("sb3pg-critic-fit")]
+    # The worker process ends with learn()
+    assert not [p for p in multiprocessing.active_children() if p.name == "sb3pg-critic-fit"]
 
 
 class CriticWatcher(BaseCallback):

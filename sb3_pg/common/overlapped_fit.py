@@ -1,28 +1,37 @@
 """
-The critic's fit of batch ``k`` run in a worker thread while batch ``k + 1`` is collected.
+The critic's fit of batch ``k`` run in a worker process while batch ``k + 1`` is collected.
 
 The batched rollout samples with the actor alone and needs the critic only after its last step
 (for the batch's values and the timeout bootstraps), so the fit of batch ``k`` can run during
-the steps of batch ``k + 1`` and give the same numbers as fitting first. The fit works on a
-copy of the policy (its "shadow") with its own optimizer: the model's critic stays the one the
-advantages of batch ``k`` were computed with until :meth:`OverlappedCriticFit.result` copies the
-fitted parameters and the optimizer's state back, so anything that reads the model during the
-rollout (a callback, an evaluation) sees one consistent critic, never one half fitted.
+the steps of batch ``k + 1`` and give the same numbers as fitting first. The fit runs in a
+process forked from the training process (a copy of the policy; a thread would share the
+interpreter lock with the rollout, whose Python it then slows as much as it saves: measured in
+docs/benchmarks.md). Each fit sends the policy's state, the critic optimizer's state and the
+batch, and the reply brings the fitted critic and optimizer state, which
+:meth:`OverlappedCriticFit.result` copies into the model: until then the model's critic stays
+the one the advantages of batch ``k`` were computed with, so anything that reads the model
+during the rollout (a callback, an evaluation) sees one consistent critic, never one half fitted.
 
 Exact where the policy's forward is neither random nor stateful in training mode (no dropout,
-no batch norm: :func:`overlap_blocker`): torch's CPU kernels give the same result in any thread,
-and the Adam fit's shuffles are drawn before it starts (:class:`~sb3_pg.common.critic.CriticBatch`).
+no batch norm: :func:`overlap_blocker`): the worker runs the same kernels, with the same number
+of torch threads, on the same numbers (sent as numpy arrays, bit for bit), and the Adam fit's
+shuffles are drawn before it starts (:class:`~sb3_pg.common.critic.CriticBatch`).
 """
 
-import copy
-from concurrent.futures import Future, ThreadPoolExecutor
+import multiprocessing
+import pickle
+import traceback
+from multiprocessing.connection import Connection
 from typing import Any
 
+import numpy as np
+import torch as th
 from stable_baselines3.common.policies import ActorCriticPolicy
 from torch import nn
 
 from sb3_pg.common.critic import CriticBatch, CriticFit
 from sb3_pg.common.policy_parts import critic_parameters
+from sb3_pg.common.schedules import as_schedule
 
 #: Modules whose forward in training mode draws random numbers or updates running statistics
 MODE_DEPENDENT_MODULES: tuple[type[nn.Module], ...] = (nn.modules.dropout._DropoutNd, nn.modules.batchnorm._NormBase)
@@ -33,7 +42,7 @@ def overlap_blocker(policy: ActorCriticPolicy, batched_rollout: bool) -> str | N
     :param policy: The actor-critic policy
     :param batched_rollout: Whether the rollout samples with the actor alone
     :return: why fitting the critic during the next rollout would not give the sequential
-        result, or ``None`` where it does
+        result (or cannot run here), or ``None`` where it does
     """
     if not batched_rollout:
         return "batched_rollout=False runs the policy's critic at every step of the rollout"
@@ -41,71 +50,159 @@ def overlap_blocker(policy: ActorCriticPolicy, batched_rollout: bool) -> str | N
         if isinstance(module, MODE_DEPENDENT_MODULES):
             return (f"the policy's {name or 'module'} is a {type(module).__name__}, random or stateful in training mode, "
                     f"so a fit beside the rollout would not repeat the sequential result")
+    if "fork" not in multiprocessing.get_all_start_methods():
+        return "the fit's worker process is forked, and this platform cannot fork"
+    if multiprocessing.current_process().daemon:
+        return "this is a daemonic process (a multiprocessing pool's worker), which may not start the fit's worker process"
     return None
+
+
+def to_arrays(value: Any) -> Any:
+    """:return: ``value`` with each tensor replaced by a numpy copy (pickled fast, and bit for bit)"""
+    if isinstance(value, th.Tensor):
+        return _Array(value.detach().cpu().numpy().copy())
+    if isinstance(value, dict):
+        return {key: to_arrays(item) for key, item in value.items()}
+    if isinstance(value, (list, tuple)):
+        return type(value)(to_arrays(item) for item in value)
+    if isinstance(value, CriticBatch):
+        return CriticBatch(**{key: to_arrays(item) for key, item in vars(value).items()})
+    return value
+
+
+def to_tensors(value: Any) -> Any:
+    """The inverse of :func:`to_arrays`."""
+    if isinstance(value, _Array):
+        return th.from_numpy(value.array)
+    if isinstance(value, dict):
+        return {key: to_tensors(item) for key, item in value.items()}
+    if isinstance(value, (list, tuple)):
+        return type(value)(to_tensors(item) for item in value)
+    if isinstance(value, CriticBatch):
+        return CriticBatch(**{key: to_tensors(item) for key, item in vars(value).items()})
+    return value
+
+
+class _Array:
+    """A tensor's values on the way between the processes (a marker: numpy arrays stay arrays)."""
+
+    def __init__(self, array: np.ndarray):
+        self.array = array
+
+
+def _send(connection: Connection, message: Any) -> None:
+    connection.send_bytes(pickle.dumps(to_arrays(message), protocol=pickle.HIGHEST_PROTOCOL))
+
+
+def _receive(connection: Connection) -> Any:
+    return to_tensors(pickle.loads(connection.recv_bytes()))
+
+
+def _serve(connection: Connection, policy: ActorCriticPolicy, value_fitter: str, n_updates: int, n_threads: int) -> None:
+    """The worker: fit the (forked) policy's critic to each batch it is sent, until the pipe closes."""
+    th.set_num_threads(n_threads)
+    fit = CriticFit(policy, value_fitter, 1.0 if value_fitter == "adam" else None, n_updates)
+    while True:
+        try:
+            job = _receive(connection)
+        except EOFError:  # the training process ended
+            return
+        if job is None:
+            return
+        state, optimizer_state, learning_rate, batch = job
+        try:
+            policy.load_state_dict(state)
+            policy.set_training_mode(True)
+            fit.optimizer.load_state_dict(optimizer_state)
+            if learning_rate is not None:
+                fit.learning_rate_schedule = as_schedule(learning_rate)  # the rate the model's schedule gives now
+            logs = fit.fit_batch(batch)
+            reply: tuple = ("fitted", [p.detach() for p in critic_parameters(policy)], fit.optimizer.state_dict(), logs)
+        except Exception:  # noqa: BLE001  # sent back, raised in the training process
+            reply = ("failed", traceback.format_exc())
+        _send(connection, reply)
 
 
 class OverlappedCriticFit:
     """
-    One critic fit at a time in a worker thread, on a copy of the policy.
+    One critic fit at a time in a worker process forked from this one.
 
     :param policy: The model's policy (its critic receives each fit's result)
     :param critic_fit: The model's :class:`~sb3_pg.common.critic.CriticFit` (its optimizer
-        receives the fitted state); a copy of it fits the shadow
+        receives the fitted state); the worker fits with the same settings
     """
 
     def __init__(self, policy: ActorCriticPolicy, critic_fit: CriticFit):
         self.policy = policy
         self.critic_fit = critic_fit
-        self._shadow: ActorCriticPolicy | None = None
-        self._shadow_fit: CriticFit | None = None
-        self._executor: ThreadPoolExecutor | None = None
-        self._pending: Future | None = None
+        self._process: Any = None
+        self._connection: Connection | None = None
+        self._pending = False
 
     @property
     def pending(self) -> bool:
         """Whether a fit was submitted and its result not yet taken."""
-        return self._pending is not None
+        return self._pending
 
-    def _shadow_parts(self) -> tuple[ActorCriticPolicy, CriticFit]:
-        if self._shadow is None or self._shadow_fit is None:
-            # The action distribution is shared, not copied: a value fit never reads it (and gSDE's
-            # holds non-leaf tensors, which deepcopy refuses)
-            self._shadow = copy.deepcopy(self.policy, memo={id(self.policy.action_dist): self.policy.action_dist})
+    def _worker(self) -> Connection:
+        if self._connection is None:
+            context = multiprocessing.get_context("fork")
+            mine, theirs = context.Pipe()
             fit = self.critic_fit
-            self._shadow_fit = CriticFit(self._shadow, fit.value_fitter, fit.learning_rate_schedule, fit.n_updates)
-        return self._shadow, self._shadow_fit
+            # The action distribution stays here: a value fit never reads it
+            self._process = context.Process(target=_serve, name="sb3pg-critic-fit", daemon=True,
+                                            args=(theirs, self.policy, fit.value_fitter, fit.n_updates, th.get_num_threads()))
+            self._process.start()
+            theirs.close()
+            self._connection = mine
+        return self._connection
 
     def submit(self, batch: CriticBatch) -> None:
         """Start fitting the critic to ``batch`` from the model's current critic and optimizer state."""
-        if self._pending is not None:
+        if self._pending:
             raise RuntimeError("a critic fit is already running: take its result first")
-        shadow, shadow_fit = self._shadow_parts()
+        schedule = self.critic_fit.learning_rate_schedule
+        learning_rate = schedule(batch.progress_remaining) if schedule is not None else None
         # The actor too: a shared features extractor is read by the critic's forward
-        shadow.load_state_dict(self.policy.state_dict())
-        shadow.set_training_mode(True)
-        shadow_fit.optimizer.load_state_dict(copy.deepcopy(self.critic_fit.optimizer.state_dict()))
-        if self._executor is None:
-            self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="sb3pg-critic-fit")
-        self._pending = self._executor.submit(shadow_fit.fit_batch, batch)
+        _send(self._worker(), (self.policy.state_dict(), self.critic_fit.optimizer.state_dict(), learning_rate, batch))
+        self._pending = True
 
     def result(self) -> dict[str, Any] | None:
         """
         Wait for the running fit, copy its critic and optimizer state into the model's.
 
         :return: the fit's logs (as :meth:`CriticFit.fit` returns them), ``None`` where none was running
+        :raises RuntimeError: where the fit failed (with the worker's traceback) or the worker died
         """
-        if self._pending is None:
+        if not self._pending:
             return None
-        future, self._pending = self._pending, None
-        logs = future.result()  # re-raises the fit's exception here
-        shadow, shadow_fit = self._shadow_parts()
-        for mine, fitted in zip(critic_parameters(self.policy), critic_parameters(shadow), strict=True):
-            mine.data.copy_(fitted.data)
-        self.critic_fit.optimizer.load_state_dict(copy.deepcopy(shadow_fit.optimizer.state_dict()))
+        self._pending = False
+        assert self._connection is not None
+        try:
+            reply = _receive(self._connection)
+        except EOFError as error:
+            self.close()
+            raise RuntimeError("the critic fit's worker process ended before it replied") from error
+        if reply[0] == "failed":
+            raise RuntimeError(f"the critic fit failed in its worker process:\n{reply[1]}")
+        _, fitted, optimizer_state, logs = reply
+        with th.no_grad():
+            for mine, values in zip(critic_parameters(self.policy), fitted, strict=True):
+                mine.copy_(values)
+        self.critic_fit.optimizer.load_state_dict(optimizer_state)
         return logs
 
     def close(self) -> None:
-        """Stop the worker thread, after the running fit ends (call :meth:`result` first: a fit not taken is lost)."""
-        if self._executor is not None:
-            self._executor.shutdown(wait=True)
-        self._executor, self._pending = None, None
+        """Stop the worker process (call :meth:`result` first: a fit not taken is lost)."""
+        if self._connection is not None:
+            try:
+                _send(self._connection, None)
+            except OSError:  # it has ended already
+                pass
+            self._connection.close()
+        if self._process is not None:
+            self._process.join(timeout=10)
+            if self._process.is_alive():
+                self._process.kill()
+                self._process.join()
+        self._process, self._connection, self._pending = None, None, False

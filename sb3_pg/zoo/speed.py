@@ -37,6 +37,7 @@ from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_pg import TRPO
 from sb3_pg.common.rollout import ActionSampler
+from sb3_pg.zoo.speed_entry import entry_report
 
 
 def _action_dim(env_id: str) -> int:
@@ -214,7 +215,11 @@ def main(argv: list[str]) -> None:
     """``sb3-pg speed``: see the module docstring."""
     parser = argparse.ArgumentParser(prog="sb3-pg speed", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--envs", nargs="+", default=["CartPole-v1", "HalfCheetah-v5"])
+    parser.add_argument("--envs", nargs="+", default=None,
+                        help="envs of the one-env comparison (default: CartPole-v1 HalfCheetah-v5, unless --entries is given)")
+    parser.add_argument("--entries", nargs="+", default=[], metavar="ENV",
+                        help="time the default YAML entries of these envs instead, as rl-zoo builds them (sb3_pg.zoo.speed_entry)")
+    parser.add_argument("--algo", default="sb3pg_trpo", help="whose default entries --entries times")
     parser.add_argument("--n-steps", type=int, default=2048)
     parser.add_argument("--iterations", type=int, default=8)
     parser.add_argument("--scaling", action="store_true", help="also time the update at 2k/8k/32k samples and 256-256")
@@ -226,6 +231,11 @@ def main(argv: list[str]) -> None:
     parser.add_argument("--out", type=Path, default=None, help="folder for speed.md and speed.json")
     args = parser.parse_args(argv)
     th.set_num_threads(args.threads)
+    if args.entries and args.envs is None:
+        entry_lines, numbers = entry_report(args.algo, args.entries, args.iterations)
+        _write(args.out, [f"Machine: {_machine()}.", "", *entry_lines], {"machine": _machine(), "entries": numbers})
+        return
+    args.envs = ["CartPole-v1", "HalfCheetah-v5"] if args.envs is None else args.envs
 
     lines = [f"Machine: {_machine()}. Batch {args.n_steps} steps (1 env), 64-64 networks, median of "
              f"{args.iterations} iterations.", "",
@@ -278,10 +288,18 @@ def main(argv: list[str]) -> None:
                          f"| {r['contrib_train']:.3f} | {r['ours_train'] / r['contrib_train']:.2f} "
                          f"| {1000 * r['ours_train'] / n_steps:.4f} |")
             print(lines[-1], flush=True)
+    if args.entries:
+        entry_lines, report["entries"] = entry_report(args.algo, args.entries, args.iterations)
+        lines += ["", *entry_lines]
+    _write(args.out, lines, report)
+
+
+def _write(out: Path | None, lines: list[str], report: dict[str, Any]) -> None:
+    """Print the tables; with ``out``, also write them to ``out/speed.md`` and the numbers to ``out/speed.json``."""
     text = "\n".join(lines) + "\n"
-    if args.out is not None:
+    if out is not None:
         text = "# Speed: sb3-pg speed\n\n" + text  # a title, for the docs' page
-        args.out.mkdir(parents=True, exist_ok=True)
-        (args.out / "speed.md").write_text(text)
-        (args.out / "speed.json").write_text(json.dumps(report, indent=1))
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "speed.md").write_text(text)
+        (out / "speed.json").write_text(json.dumps(report, indent=1))
     print(text)

@@ -1,0 +1,234 @@
+"""
+``sb3-pg speed --entries ENV ...``: where an iteration's time goes at the configuration users
+run, a default YAML entry as rl-zoo builds it (its ``n_envs``, wrappers and ``VecNormalize``;
+for HalfCheetah-v5: 16 envs x 64 steps, 20 full-batch Adam critic steps, CG 10, line search 10).
+
+Interleaved (so that the ratios hold on a loaded machine): each of ``--iterations`` rounds (after
+a warm-up round) runs :data:`BLOCK` iterations of each in turn, and the medians are reported:
+
+- env-only: the same VecEnv, built by rl-zoo from the entry, stepped ``n_steps`` times with
+  actions drawn beforehand (the floor of any rollout);
+- ours end to end (``collect_rollouts`` + ``train()``), with the critic fit beside the next
+  rollout (``overlap_critic_fit``, the default; timed by block, the block's last fit waited
+  for within it, so that no fit runs during another measurement) and with it sequential;
+- the sequential run's phases: the rollout's steps, its batch pass (values and
+  log-probabilities) and GAE after the last step, the policy gradient, the policy step and the
+  critic fit;
+- sb3-contrib's TRPO with the same settings (:func:`contrib_arguments`), end to end, and its
+  policy step (its ``train()`` without critic epochs, on a copy of the weights) and critic fit.
+"""
+
+import argparse
+import copy
+import shutil
+import statistics
+import tempfile
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from sb3_contrib import TRPO as ContribTRPO
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.vec_env import VecEnv
+
+from sb3_pg.common.policy_gradient import PolicyGradientBase
+from sb3_pg.common.rollout import fill_values_and_log_probs, predict_values
+from sb3_pg.zoo import register
+from sb3_pg.zoo.experiment_manager import SB3PGExperimentManager
+
+#: Our TRPO's arguments that sb3-contrib's TRPO takes with the same meaning
+SAME_MEANING = ("n_steps", "gamma", "gae_lambda", "normalize_advantage", "cg_max_steps", "line_search_shrinking_factor",
+                "line_search_max_iter", "n_critic_updates", "batch_size", "learning_rate", "policy_kwargs",
+                "sub_sampling_factor", "use_sde", "sde_sample_freq")
+
+
+def contrib_arguments(model: PolicyGradientBase) -> dict[str, Any]:
+    """
+    sb3-contrib's TRPO arguments for the update our TRPO ``model`` makes: the same batch,
+    network, CG, line search and Adam critic; its KL is the mean over action dimensions where
+    ours is their sum, so its ``target_kl`` and ``cg_damping`` are ours over the action dimension.
+
+    :raises ValueError: for settings sb3-contrib cannot express (an L-BFGS critic, the thesis's
+        discounted-return target, NPG or VanillaPG)
+    """
+    if model.value_fitter != "adam" or model.value_target != "lambda_return" or not hasattr(model, "line_search_max_iter"):
+        raise ValueError("sb3-contrib's TRPO has an Adam critic fitted to the lambda-return and a line search: the entry "
+                         f"must be our TRPO's with value_fitter='adam' and value_target='lambda_return' (got "
+                         f"{type(model).__name__}, {model.value_fitter!r}, {model.value_target!r})")
+    d = int(np.prod(model.action_space.shape)) if isinstance(model.action_space, spaces.Box) else 1
+    arguments = {key: getattr(model, key) for key in SAME_MEANING if hasattr(model, key)}
+    arguments["policy_kwargs"] = copy.deepcopy(model.policy_kwargs)
+    arguments.update(target_kl=model.target_kl / d, cg_damping=model.cg_damping / d)  # type: ignore[attr-defined]
+    return arguments
+
+
+def _timed(function: Callable[[], Any]) -> float:
+    start = time.perf_counter()
+    function()
+    return time.perf_counter() - start
+
+
+def _vec_env(model: BaseAlgorithm) -> VecEnv:
+    env = model.get_env()
+    assert env is not None, "built with an env"
+    return env
+
+
+def _start(model: BaseAlgorithm) -> BaseCallback:
+    _, callback = model._setup_learn(10**12, None)
+    callback.on_training_start(locals(), globals())
+    return callback
+
+
+class _PhaseTimes:
+    """Wraps a model's methods to time them inside its own ``train()`` (the last call's seconds)."""
+
+    def __init__(self, model: BaseAlgorithm, phases: dict[str, str]):
+        self.seconds = dict.fromkeys(phases, 0.0)
+        for phase, name in phases.items():
+            setattr(model, name, self._wrap(phase, getattr(model, name)))
+
+    def _wrap(self, phase: str, method: Callable[..., Any]) -> Callable[..., Any]:
+        def timed(*args: Any, **kwargs: Any) -> Any:
+            start = time.perf_counter()
+            result = method(*args, **kwargs)
+            self.seconds[phase] = time.perf_counter() - start
+            return result
+
+        return timed
+
+
+def _after_last_step(model: PolicyGradientBase) -> dict[str, float]:
+    """Seconds of the batch pass and of GAE, run again on the filled buffer (both idempotent; the buffer is restored)."""
+    buffer = model.rollout_buffer
+    saved = {name: getattr(buffer, name).copy() for name in ("values", "log_probs", "returns", "advantages")}
+    last_values = predict_values(model.policy, model._last_obs, model.device)  # type: ignore[arg-type]
+    batch_pass = _timed(lambda: fill_values_and_log_probs(model.policy, buffer, model.action_space))
+    gae = _timed(lambda: buffer.compute_returns_and_advantage(last_values=last_values, dones=model._last_episode_starts))
+    for name, value in saved.items():
+        setattr(buffer, name, value)
+    return {"batch_pass": batch_pass, "gae": gae}
+
+
+def _contrib_policy_step(theirs: ContribTRPO) -> float:
+    state = copy.deepcopy(theirs.policy.state_dict())
+    n_critic_updates, theirs.n_critic_updates = theirs.n_critic_updates, 0
+    seconds = _timed(theirs.train)
+    theirs.n_critic_updates = n_critic_updates
+    theirs.policy.load_state_dict(state)
+    return seconds
+
+
+#: Iterations of each model in a row, per round
+BLOCK = 8
+
+
+def entry_times(algo: str, env_id: str, rounds: int, seed: int = 0) -> dict[str, Any]:
+    """
+    :return: median seconds per iteration of each measurement (see the module docstring), FPS,
+        and the entry's batch
+    """
+    register()
+    folder = tempfile.mkdtemp(prefix="sb3pg-speed-")
+    try:
+        return _entry_times(algo, env_id, rounds, seed, folder)
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
+
+
+def _entry_times(algo: str, env_id: str, rounds: int, seed: int, folder: str) -> dict[str, Any]:
+    def manager(hyperparams: dict[str, Any]) -> SB3PGExperimentManager:
+        return SB3PGExperimentManager(argparse.Namespace(), algo, env_id, folder, hyperparams=hyperparams, seed=seed,
+                                      verbose=0, eval_freq=-1)
+
+    overlapped_manager = manager({})
+    overlapped, _ = overlapped_manager.setup_experiment()
+    sequential, _ = manager({"overlap_critic_fit": False}).setup_experiment()
+    n_envs, n_steps = overlapped.n_envs, overlapped.n_steps
+    env_only = overlapped_manager.create_envs(n_envs, no_log=True)
+    theirs = ContribTRPO("MlpPolicy", overlapped_manager.create_envs(n_envs, no_log=True), seed=seed,
+                         **contrib_arguments(overlapped))
+    theirs.policy.load_state_dict(overlapped.policy.state_dict())
+    env_only.reset()
+    actions = [np.stack([env_only.action_space.sample() for _ in range(n_envs)]) for _ in range(n_steps)]
+    callbacks = {id(model): _start(model) for model in (overlapped, sequential, theirs)}
+    phases = _PhaseTimes(sequential, {"policy_gradient": "_policy_batch", "policy_step": "_guarded_policy_step",
+                                      "critic_fit": "_fit_value_function"})
+
+    def rollout(model: BaseAlgorithm) -> float:
+        return _timed(lambda: model.collect_rollouts(_vec_env(model), callbacks[id(model)], model.rollout_buffer, n_steps))
+
+    samples: dict[str, list[float]] = {}
+
+    def add(row: dict[str, float]) -> None:
+        for key, value in row.items():
+            samples.setdefault(key, []).append(value)
+
+    for i in range(rounds + 1):
+        keep = i > 0  # the first round is a warm-up
+        rows: list[dict[str, float]] = [{"env_only": _timed(lambda: [env_only.step(a) for a in actions])} for _ in range(BLOCK)]
+        # A block of iterations, the last fit waited for inside it: no fit runs during another's measurement
+        ours = [{"ours_rollout": rollout(overlapped), "ours_train": _timed(overlapped.train)} for _ in range(BLOCK)]
+        ours[-1]["ours_train"] += _timed(overlapped._finish_critic_fit)
+        for row, ours_row in zip(rows, ours, strict=True):
+            row.update(ours_row)
+            row["sequential_rollout"] = rollout(sequential)
+            row.update(_after_last_step(sequential))
+            row["sequential_train"] = _timed(sequential.train)
+            row.update(phases.seconds)
+        for row in rows:
+            row["contrib_rollout"] = rollout(theirs)
+            row["contrib_policy_step"] = _contrib_policy_step(theirs)
+            row["contrib_train"] = _timed(theirs.train)
+        if keep:
+            # Ours with the overlap: per block (its iterations depend on each other), the others per iteration
+            add({"ours_iteration": sum(r["ours_rollout"] + r["ours_train"] for r in rows) / BLOCK,
+                 "ours_rollout": statistics.mean(r["ours_rollout"] for r in rows),
+                 "ours_train": statistics.mean(r["ours_train"] for r in rows)})
+            for row in rows:
+                add({key: value for key, value in row.items() if not key.startswith("ours_")})
+    result: dict[str, Any] = {key: statistics.median(values) for key, values in samples.items()}
+    result["contrib_critic_fit"] = result["contrib_train"] - result["contrib_policy_step"]
+    result["sequential_steps"] = result["sequential_rollout"] - result["batch_pass"] - result["gae"]
+    batch = n_envs * n_steps
+    result["env_only_fps"] = batch / result["env_only"]
+    result["ours_fps"] = batch / result["ours_iteration"]
+    for who in ("sequential", "contrib"):
+        result[f"{who}_fps"] = batch / (result[f"{who}_rollout"] + result[f"{who}_train"])
+    result.update(n_envs=n_envs, n_steps=n_steps, normalize=bool(overlapped_manager.normalize))
+    return result
+
+
+def entry_report(algo: str, env_ids: list[str], rounds: int) -> tuple[list[str], dict[str, Any]]:
+    """:return: the markdown lines of the entries' tables, and the numbers behind them"""
+    report: dict[str, Any] = {}
+    lines = [f"Default `{algo}` entries as rl-zoo builds them. Each round runs {BLOCK} iterations of each in turn: env-only, "
+             f"ours with the critic fit beside the rollout (the default; the block's last fit waited for within it), ours "
+             f"sequential, sb3-contrib's TRPO (same settings); medians over {rounds} rounds (after one warm-up round), of "
+             f"iterations (of blocks for ours with the overlap).", "",
+             "| entry | batch | env-only FPS | ours FPS | ours sequential FPS | sb3-contrib FPS | ours / env-only "
+             "| sequential / env-only | sb3-contrib / env-only | **ours / sb3-contrib** |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for env_id in env_ids:
+        r = report[env_id] = entry_times(algo, env_id, rounds)
+        lines.append(f"| {env_id} | {r['n_envs']} x {r['n_steps']}{', VecNormalize' if r['normalize'] else ''} "
+                     f"| {r['env_only_fps']:.0f} | {r['ours_fps']:.0f} | {r['sequential_fps']:.0f} | {r['contrib_fps']:.0f} "
+                     f"| {r['ours_fps'] / r['env_only_fps']:.2f} | {r['sequential_fps'] / r['env_only_fps']:.2f} "
+                     f"| {r['contrib_fps'] / r['env_only_fps']:.2f} | **{r['ours_fps'] / r['contrib_fps']:.2f}** |")
+        print(lines[-1], flush=True)
+    lines += ["", "Milliseconds per iteration: env-only; the sequential run's rollout steps, batch pass (values and "
+              "log-probabilities) and GAE, policy gradient, policy step (CG and line search), critic fit; ours with the "
+              "overlap: rollout (waits for the fit at its end) and train(); sb3-contrib's rollout, policy step and critic fit:",
+              "", "| entry | env-only | steps | batch pass | GAE | policy gradient | policy step | critic fit "
+              "| ours rollout | ours train() | sb3-contrib rollout | sb3-contrib policy step | sb3-contrib critic fit |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for env_id, r in report.items():
+        keys = ("env_only", "sequential_steps", "batch_pass", "gae", "policy_gradient", "policy_step", "critic_fit",
+                "ours_rollout", "ours_train", "contrib_rollout", "contrib_policy_step", "contrib_critic_fit")
+        lines.append(f"| {env_id} | " + " | ".join(f"{1e3 * r[key]:.1f}" for key in keys) + " |")
+        print(lines[-1], flush=True)
+    return lines, report
