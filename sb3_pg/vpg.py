@@ -70,11 +70,12 @@ class VanillaPG(PolicyGradientBase):
         does not (the thesis's code). The critic's MLP is rebuilt one input wider, so SB3's
         ``policy.predict_values`` / ``evaluate_actions`` / ``forward`` no longer apply to it
         (``predict`` does). Needs the batched rollout and an env with a step limit
-    :param overlap_critic_fit: Fit the critic to batch ``k`` in a worker thread while batch
+    :param overlap_critic_fit: Fit the critic to batch ``k`` in a worker process while batch
         ``k + 1`` is collected (the batched rollout needs the critic only after its last step):
         the same numbers as fitting first, in less wall time on a machine with a second core.
         Off, with a warning, where it would not give the same numbers (``batched_rollout=False``,
-        a policy with dropout or batch norm). During a rollout the model's critic is the one the
+        a policy with dropout or batch norm) or its forked worker cannot run (more than one torch
+        thread, no ``fork``, a daemonic process). During a rollout the model's critic is the one the
         previous batch's advantages were computed with; ``save`` waits for the fit first
     :param rollout_buffer_class: Rollout buffer class to use. If ``None``, it will be automatically selected.
     :param rollout_buffer_kwargs: Keyword arguments to pass to the rollout buffer on creation.

@@ -160,10 +160,13 @@ def test_logs_train_diagnostics_to_tensorboard(algo, tmp_path):
         assert len(values) == 3 and all(math.isfinite(v) for v in values), key
 
 
+@pytest.mark.parametrize("threads", [1, 2])
 @pytest.mark.parametrize("algo", ALGOS)
-def test_progress_bar_counts_every_step(algo):
-    # In a process of its own, as a user runs it: the bar's last line shows all 96 steps done
-    code = (f"from sb3_pg import {algo.__name__}; {algo.__name__}('MlpPolicy', 'CartPole-v1', n_steps=32, seed=0, "
+def test_progress_bar_counts_every_step(algo, threads):
+    # In a process of its own, as a user runs it: the bar's last line shows all 96 steps done.
+    # With one torch thread the critic fit's worker process is forked beside the bar's thread
+    code = (f"import torch; torch.set_num_threads({threads}); from sb3_pg import {algo.__name__}; "
+            f"{algo.__name__}('MlpPolicy', 'CartPole-v1', n_steps=32, seed=0, "
             "policy_kwargs=dict(net_arch=[8])).learn(96, progress_bar=True)")
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stderr[-2000:]

@@ -117,6 +117,33 @@ def test_speed_pair_starts_from_the_same_weights_and_times_every_phase():
     assert 0 < times["env_step"] < times["floor"] and 0 < times["actor"] < times["floor"]
 
 
+def test_speed_at_an_entry_translates_it_for_sb3_contrib_and_times_every_phase():
+    import torch as th
+
+    from sb3_pg import TRPO
+    from sb3_pg.zoo.speed_entry import contrib_arguments, contrib_defaults, entry_times
+
+    model = TRPO("MlpPolicy", "Pendulum-v1", target_kl=0.02, cg_damping=0.3, value_fitter="adam", value_target="lambda_return",
+                 n_steps=64, batch_size=32, n_critic_updates=3)
+    arguments = contrib_arguments(model)
+    # sb3-contrib's KL is the mean over action dimensions (Pendulum: one), ours their sum
+    assert arguments["target_kl"] == 0.02 and arguments["cg_damping"] == 0.3
+    assert arguments["n_steps"] == 64 and arguments["batch_size"] == 32 and arguments["n_critic_updates"] == 3
+    assert contrib_defaults("HalfCheetah-v5")["target_kl"] == pytest.approx(0.06)  # 6 action dimensions
+    with pytest.raises(ValueError, match="value_fitter='adam'"):
+        contrib_arguments(TRPO("MlpPolicy", "Pendulum-v1", n_steps=64))
+    times = entry_times("sb3pg_trpo", "CartPole-v1", 1, overrides=dict(n_envs=1, n_steps=64, batch_size=64,
+                                                                          n_critic_updates=2))
+    assert times["n_envs"] == 1 and times["n_steps"] == 64
+    # Each phase inside the run it is part of, all positive; the env-only floor below every rollout
+    assert times["sequential_rollout"] > times["batch_pass"] > 0 and times["gae"] > 0
+    assert times["sequential_train"] >= times["policy_gradient"] + times["policy_step"] + times["critic_fit"]
+    assert 0 < times["env_only"] < min(times["sequential_rollout"], times["ours_rollout"], times["contrib_rollout"])
+    # (medians of their own: with a 2-epoch critic the two are too close to order)
+    assert times["contrib_train"] > 0 and times["contrib_policy_step"] > 0
+    assert th.get_num_threads() == 1
+
+
 def test_speed_times_episode_batches_per_env_step():
     from sb3_pg.zoo.speed import episode_times
 

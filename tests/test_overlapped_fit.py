@@ -198,3 +198,23 @@ def test_on_by_default_and_kept_through_save_and_load(tmp_path):
     off = TRPO("MlpPolicy", "CartPole-v1", n_steps=32, overlap_critic_fit=False)
     off.save(tmp_path / "off")
     assert TRPO.load(tmp_path / "off").overlapped_fit is None
+
+
+def test_with_more_than_one_torch_thread_the_fit_runs_here_with_one_warning():
+    model = TRPO("MlpPolicy", "CartPole-v1", n_steps=32, seed=0, policy_kwargs=dict(net_arch=[8]))
+    th.set_num_threads(2)
+    try:
+        with pytest.warns(UserWarning, match="overlap_critic_fit=True is off for now: torch runs 2 threads") as record:
+            model.learn(4 * 32)
+    finally:
+        th.set_num_threads(1)
+    assert sum("overlap_critic_fit" in str(w.message) for w in record) == 1
+    assert not [p for p in multiprocessing.active_children() if p.name == "sb3pg-critic-fit"]
+    # The same numbers as the sequential fit (with two threads, as this one)
+    th.set_num_threads(2)
+    try:
+        sequential = TRPO("MlpPolicy", "CartPole-v1", n_steps=32, seed=0, overlap_critic_fit=False,
+                          policy_kwargs=dict(net_arch=[8])).learn(4 * 32)
+    finally:
+        th.set_num_threads(1)
+    assert_same_state(model, sequential)

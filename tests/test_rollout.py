@@ -218,3 +218,23 @@ def test_the_time_limit_is_read_once_not_every_rollout():
     env.get_attr = lambda name, *args, **kwargs: reads.append(name) or get_attr(name, *args, **kwargs)
     model.learn(4 * 32)
     assert model._n_updates == 4 and "spec" not in reads and "_max_episode_steps" not in reads
+
+
+@pytest.mark.parametrize("env_id", ["CartPole-v1", "Pendulum-v1"])
+def test_plain_mlp_actor_is_the_actor_module_bit_for_bit(env_id):
+    from sb3_pg.common.policy_parts import ActorModule
+    from sb3_pg.common.rollout import ActionSampler, PlainMlpActor
+
+    policy = TRPO("MlpPolicy", env_id, seed=0, policy_kwargs=dict(net_arch=[16, 8])).policy
+    sampler = ActionSampler(policy)
+    assert isinstance(sampler.actor, PlainMlpActor)
+    obs = th.as_tensor(np.stack([policy.observation_space.sample() for _ in range(16)]))
+    for fast, module in zip(sampler.actor(obs), ActorModule(policy)(obs), strict=True):
+        assert th.equal(fast, module)
+    # A forward hook must run: then the actor goes through the modules
+    handle = policy.action_net.register_forward_hook(lambda module, inputs, output: output + 1.0)
+    assert isinstance(ActionSampler(policy).actor, ActorModule)
+    handle.remove()
+    # Nor for another extractor or observation kind
+    cnn = TRPO("CnnPolicy", make_vec_env(lambda: SideEnv(gym.spaces.Discrete(2))), n_steps=8).policy
+    assert not PlainMlpActor.applies(cnn)

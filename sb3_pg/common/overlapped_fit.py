@@ -19,6 +19,7 @@ shuffles are drawn before it starts (:class:`~sb3_pg.common.critic.CriticBatch`)
 """
 
 import multiprocessing
+import os
 import pickle
 import traceback
 from multiprocessing.connection import Connection
@@ -42,7 +43,8 @@ def overlap_blocker(policy: ActorCriticPolicy, batched_rollout: bool) -> str | N
     :param policy: The actor-critic policy
     :param batched_rollout: Whether the rollout samples with the actor alone
     :return: why fitting the critic during the next rollout would not give the sequential
-        result (or cannot run here), or ``None`` where it does
+        result, or ``None`` where it does (whether its worker can run is :func:`worker_blocker`'s
+        question, asked at each fit)
     """
     if not batched_rollout:
         return "batched_rollout=False runs the policy's critic at every step of the rollout"
@@ -50,10 +52,20 @@ def overlap_blocker(policy: ActorCriticPolicy, batched_rollout: bool) -> str | N
         if isinstance(module, MODE_DEPENDENT_MODULES):
             return (f"the policy's {name or 'module'} is a {type(module).__name__}, random or stateful in training mode, "
                     f"so a fit beside the rollout would not repeat the sequential result")
+    return None
+
+
+def worker_blocker() -> str | None:
+    """:return: why the fit's worker process cannot be forked here and now, or ``None`` where it can"""
     if "fork" not in multiprocessing.get_all_start_methods():
         return "the fit's worker process is forked, and this platform cannot fork"
     if multiprocessing.current_process().daemon:
         return "this is a daemonic process (a multiprocessing pool's worker), which may not start the fit's worker process"
+    if th.get_num_threads() != 1:
+        # A forked child cannot use the parent's OpenMP thread pool (it would hang), and fewer
+        # threads than the parent's may sum in another order
+        return (f"torch runs {th.get_num_threads()} threads (the worker process is forked, which needs one: "
+                f"torch.set_num_threads(1), as rl-zoo's --num-threads 1)")
     return None
 
 
@@ -98,9 +110,17 @@ def _receive(connection: Connection) -> Any:
     return to_tensors(pickle.loads(connection.recv_bytes()))
 
 
-def _serve(connection: Connection, policy: ActorCriticPolicy, value_fitter: str, n_updates: int, n_threads: int) -> None:
-    """The worker: fit the (forked) policy's critic to each batch it is sent, until the pipe closes."""
-    th.set_num_threads(n_threads)
+def _serve(connection: Connection, policy: ActorCriticPolicy, value_fitter: str, n_updates: int) -> None:
+    """The worker: fit the (forked) policy's critic to each batch it is sent, until told to stop or the pipe closes."""
+    try:
+        _fit_each(connection, policy, value_fitter, n_updates)
+    finally:
+        # Without Python's exit: it would flush streams whose locks a thread of the parent may
+        # have held when it forked (a progress bar's)
+        os._exit(0)
+
+
+def _fit_each(connection: Connection, policy: ActorCriticPolicy, value_fitter: str, n_updates: int) -> None:
     fit = CriticFit(policy, value_fitter, 1.0 if value_fitter == "adam" else None, n_updates)
     while True:
         try:
@@ -151,21 +171,29 @@ class OverlappedCriticFit:
             fit = self.critic_fit
             # The action distribution stays here: a value fit never reads it
             self._process = context.Process(target=_serve, name="sb3pg-critic-fit", daemon=True,
-                                            args=(theirs, self.policy, fit.value_fitter, fit.n_updates, th.get_num_threads()))
+                                            args=(theirs, self.policy, fit.value_fitter, fit.n_updates))
             self._process.start()
             theirs.close()
             self._connection = mine
         return self._connection
 
-    def submit(self, batch: CriticBatch) -> None:
-        """Start fitting the critic to ``batch`` from the model's current critic and optimizer state."""
+    def submit(self, batch: CriticBatch) -> bool:
+        """
+        Start fitting the critic to ``batch`` from the model's current critic and optimizer state.
+
+        :return: whether it started; ``False`` where the worker cannot run now (:func:`worker_blocker`):
+            then fit it here
+        """
         if self._pending:
             raise RuntimeError("a critic fit is already running: take its result first")
+        if self._connection is None and worker_blocker() is not None:
+            return False
         schedule = self.critic_fit.learning_rate_schedule
         learning_rate = schedule(batch.progress_remaining) if schedule is not None else None
         # The actor too: a shared features extractor is read by the critic's forward
         _send(self._worker(), (self.policy.state_dict(), self.critic_fit.optimizer.state_dict(), learning_rate, batch))
         self._pending = True
+        return True
 
     def result(self) -> dict[str, Any] | None:
         """

@@ -32,7 +32,7 @@ from sb3_pg.common.collection import RolloutCollection
 from sb3_pg.common.critic import ADAM_CRITIC_LEARNING_RATE, CriticBatch, CriticFit, shuffled_orders
 from sb3_pg.common.episode_clock import EpisodeClock
 from sb3_pg.common.flat import assign_flat_parameters, flat_parameters
-from sb3_pg.common.overlapped_fit import OverlappedCriticFit, overlap_blocker
+from sb3_pg.common.overlapped_fit import OverlappedCriticFit, overlap_blocker, worker_blocker
 from sb3_pg.common.policy_parts import widen_critic_input
 from sb3_pg.common.schedules import StepSizeSchedule, as_schedule
 from sb3_pg.common.surrogate import PolicyBatch, policy_batch, surrogate_and_kl
@@ -86,11 +86,12 @@ class PolicyGradientBase(RolloutCollection):
         does not (the thesis's code). The critic's MLP is rebuilt one input wider, so SB3's
         ``policy.predict_values`` / ``evaluate_actions`` / ``forward`` no longer apply to it
         (``predict`` does). Needs the batched rollout and an env with a step limit
-    :param overlap_critic_fit: Fit the critic to batch ``k`` in a worker thread while batch
+    :param overlap_critic_fit: Fit the critic to batch ``k`` in a worker process while batch
         ``k + 1`` is collected (the batched rollout needs the critic only after its last step):
         the same numbers as fitting first, in less wall time on a machine with a second core.
         Off, with a warning, where it would not give the same numbers (``batched_rollout=False``,
-        a policy with dropout or batch norm). During a rollout the model's critic is the one the
+        a policy with dropout or batch norm) or its forked worker cannot run (more than one torch
+        thread, no ``fork``, a daemonic process). During a rollout the model's critic is the one the
         previous batch's advantages were computed with; ``save`` waits for the fit first
     :param rollout_buffer_class: Rollout buffer class to use. If ``None``, it will be automatically selected.
     :param rollout_buffer_kwargs: Keyword arguments to pass to the rollout buffer on creation.
@@ -220,6 +221,7 @@ class PolicyGradientBase(RolloutCollection):
         critic_rate = self._critic_rate(self.learning_rate, self.critic_learning_rate)["critic_rate"]
         self.critic_fit = CriticFit(self.policy, self.value_fitter, critic_rate, self.n_critic_updates)
         self.overlapped_fit = self._overlapped_fit()
+        self._warned_overlap_off = False
 
     def _overlapped_fit(self) -> OverlappedCriticFit | None:
         """:return: the worker that fits the critic beside the next rollout, where ``overlap_critic_fit`` asks and it is exact"""
@@ -268,7 +270,8 @@ class PolicyGradientBase(RolloutCollection):
 
     def _excluded_save_params(self) -> list[str]:
         # Rebuilt by _setup_model at load, from the saved settings and the env
-        return [*super()._excluded_save_params(), "step_size_schedule", "critic_fit", "episode_clock", "overlapped_fit"]
+        return [*super()._excluded_save_params(), "step_size_schedule", "critic_fit", "episode_clock", "overlapped_fit",
+                "_warned_overlap_off"]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         # The policy's own optimizer only where an algorithm steps it (VanillaPG adds it)
@@ -320,10 +323,19 @@ class PolicyGradientBase(RolloutCollection):
         self._n_updates += 1
         self._record(logs)
         # The same batch for the critic: one copy of the buffer an update, not two
-        if self.overlapped_fit is not None:
-            self.overlapped_fit.submit(self._critic_batch(data))
-        else:
+        if self.overlapped_fit is None or not self._submit_critic_fit(data):
             self._fit_value_function(data)
+
+    def _submit_critic_fit(self, data: RolloutBufferSamples) -> bool:
+        """Start the critic fit beside the next rollout; :return: whether it started (else: warned once, fit it now)"""
+        assert self.overlapped_fit is not None
+        if self.overlapped_fit.submit(self._critic_batch(data)):
+            return True
+        if not self._warned_overlap_off:
+            warnings.warn(f"overlap_critic_fit=True is off for now: {worker_blocker()}. The critic is fitted before the "
+                          f"next rollout", UserWarning, stacklevel=2)
+            self._warned_overlap_off = True
+        return False
 
     def _finish_critic_fit(self) -> None:
         """Wait for the critic fit running beside the rollout (if one is), take its result and log it."""
@@ -371,7 +383,7 @@ class PolicyGradientBase(RolloutCollection):
         return surrogate_and_kl(self.policy, batch)
 
     def _critic_batch(self, data: RolloutBufferSamples) -> CriticBatch:
-        """What the critic fit of this update reads, its Adam shuffles drawn now (from torch's generator, in the main thread)."""
+        """What the critic fit of this update reads, its Adam shuffles drawn now (from torch's generator, in the main process)."""
         # The thesis's code mixes the old predictions into the targets (a damped fit)
         targets = data.returns
         if self.value_target_mixing > 0:

@@ -14,10 +14,54 @@ from gymnasium import spaces
 from stable_baselines3.common.buffers import DictRolloutBuffer, RolloutBuffer
 from stable_baselines3.common.distributions import CategoricalDistribution, DiagGaussianDistribution
 from stable_baselines3.common.policies import ActorCriticPolicy
+from stable_baselines3.common.preprocessing import is_image_space
+from stable_baselines3.common.torch_layers import FlattenExtractor, MlpExtractor
 from stable_baselines3.common.type_aliases import PyTorchObs
+from torch import nn
 from stable_baselines3.common.utils import obs_as_tensor
 
 from sb3_pg.common.policy_parts import ActorModule, critic_values, distribution_inputs
+
+
+def _hooked(module: nn.Module) -> bool:
+    """Whether a forward hook is registered on ``module`` or any of its submodules, or globally."""
+    global_hooks = getattr(nn.modules.module, "_global_forward_hooks", {}), getattr(
+        nn.modules.module, "_global_forward_pre_hooks", {})
+    return any(global_hooks) or any(m._forward_hooks or m._forward_pre_hooks for m in module.modules())
+
+
+class PlainMlpActor:
+    """
+    The actor of SB3's default MLP policy on vector observations (``FlattenExtractor``, SB3's
+    ``MlpExtractor``, no forward hooks), called layer by layer through each module's ``forward``:
+    the operations :class:`~sb3_pg.common.policy_parts.ActorModule` runs, bit for bit, without
+    ``nn.Module.__call__``'s per-module dispatch (about half of the actor's time at batch 16).
+
+    :param policy: The actor-critic policy (see :meth:`applies`)
+    """
+
+    def __init__(self, policy: ActorCriticPolicy):
+        self.layers = [*policy.mlp_extractor.policy_net, policy.action_net]
+        self.flatten = policy.pi_features_extractor.flatten  # type: ignore[union-attr]
+        self.policy = policy
+
+    @staticmethod
+    def applies(policy: ActorCriticPolicy) -> bool:
+        """:return: whether ``policy``'s actor is the default MLP on vector observations"""
+        space = policy.observation_space
+        return (type(policy.pi_features_extractor) is FlattenExtractor and type(policy.mlp_extractor) is MlpExtractor
+                and isinstance(space, spaces.Box) and not is_image_space(space)
+                and isinstance(policy.action_dist, (DiagGaussianDistribution, CategoricalDistribution))
+                and not _hooked(policy))
+
+    def __call__(self, obs: th.Tensor) -> tuple[th.Tensor, ...]:
+        # preprocess_obs of a Box is obs.float(); FlattenExtractor is nn.Flatten
+        x = self.flatten.forward(obs.float())
+        for layer in self.layers:
+            x = layer.forward(x)
+        if isinstance(self.policy.action_dist, DiagGaussianDistribution):
+            return (x, self.policy.log_std)
+        return (x,)
 
 
 class ActionSampler:
@@ -26,13 +70,14 @@ class ActionSampler:
     random numbers in the same order, without the critic, the log-probability or (for diagonal
     Gaussian and Categorical actions) SB3's distribution object. Other distributions (gSDE,
     squashed Gaussians, MultiCategorical, Bernoulli) sample through SB3's own distribution.
+    SB3's default MLP actor runs as a :class:`PlainMlpActor`.
 
     :param policy: The actor-critic policy
     """
 
     def __init__(self, policy: ActorCriticPolicy):
         self.policy = policy
-        self.actor = ActorModule(policy)
+        self.actor: ActorModule | PlainMlpActor = PlainMlpActor(policy) if PlainMlpActor.applies(policy) else ActorModule(policy)
         distribution = policy.action_dist
         # Exact types: subclasses (gSDE's squashed variants) sample differently
         if type(distribution) is DiagGaussianDistribution and not policy.squash_output:

@@ -52,7 +52,9 @@ def build_pair(env_id: str, n_steps: int, net: list[int], seed: int = 0) -> tupl
                   learning_rate=1e-3, policy_kwargs=policy_kwargs)
     # sb3-contrib's KL is per action dimension: its KL and damping x d give ours the same update
     d = _action_dim(env_id)
+    # The overlap off: interleaved, its fit would run during the others' measurements (--entries times it by block)
     ours = TRPO("MlpPolicy", make_vec_env(env_id, n_envs=1, seed=seed), target_kl=0.01 * d, cg_damping=0.1 * d,
+                overlap_critic_fit=False,
                 value_fitter="adam", line_search_max_iter=10, value_target="lambda_return", normalize_advantage=True,
                 gae_lambda=0.95, **common)
     theirs = ContribTRPO("MlpPolicy", make_vec_env(env_id, n_envs=1, seed=seed), target_kl=0.01, cg_damping=0.1, **common)
@@ -220,6 +222,8 @@ def main(argv: list[str]) -> None:
     parser.add_argument("--entries", nargs="+", default=[], metavar="ENV",
                         help="time the default YAML entries of these envs instead, as rl-zoo builds them (sb3_pg.zoo.speed_entry)")
     parser.add_argument("--algo", default="sb3pg_trpo", help="whose default entries --entries times")
+    parser.add_argument("--contrib-defaults", action="store_true",
+                        help="--entries with sb3-contrib's TRPO defaults (one env, 2048 steps) in place of the entries' settings")
     parser.add_argument("--n-steps", type=int, default=2048)
     parser.add_argument("--iterations", type=int, default=8)
     parser.add_argument("--scaling", action="store_true", help="also time the update at 2k/8k/32k samples and 256-256")
@@ -232,7 +236,7 @@ def main(argv: list[str]) -> None:
     args = parser.parse_args(argv)
     th.set_num_threads(args.threads)
     if args.entries and args.envs is None:
-        entry_lines, numbers = entry_report(args.algo, args.entries, args.iterations)
+        entry_lines, numbers = entry_report(args.algo, args.entries, args.iterations, args.contrib_defaults)
         _write(args.out, [f"Machine: {_machine()}.", "", *entry_lines], {"machine": _machine(), "entries": numbers})
         return
     args.envs = ["CartPole-v1", "HalfCheetah-v5"] if args.envs is None else args.envs
@@ -289,7 +293,7 @@ def main(argv: list[str]) -> None:
                          f"| {1000 * r['ours_train'] / n_steps:.4f} |")
             print(lines[-1], flush=True)
     if args.entries:
-        entry_lines, report["entries"] = entry_report(args.algo, args.entries, args.iterations)
+        entry_lines, report["entries"] = entry_report(args.algo, args.entries, args.iterations, args.contrib_defaults)
         lines += ["", *entry_lines]
     _write(args.out, lines, report)
 

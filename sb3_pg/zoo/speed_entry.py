@@ -27,6 +27,7 @@ import time
 from collections.abc import Callable
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 import torch as th
 from gymnasium import spaces
@@ -127,7 +128,20 @@ def _contrib_policy_step(theirs: ContribTRPO) -> float:
 BLOCK = 8
 
 
-def entry_times(algo: str, env_id: str, rounds: int, seed: int = 0) -> dict[str, Any]:
+def contrib_defaults(env_id: str) -> dict[str, Any]:
+    """
+    Our TRPO's arguments for sb3-contrib's TRPO defaults, one env, no ``VecNormalize`` (its KL
+    and damping times the action dimension: see :func:`contrib_arguments`), to override an entry.
+    """
+    space = gym.make(env_id).action_space
+    d = int(np.prod(space.shape)) if isinstance(space, spaces.Box) else 1
+    return dict(n_envs=1, normalize=False, n_steps=2048, batch_size=128, gamma=0.99, gae_lambda=0.95, cg_max_steps=15,
+                cg_damping=0.1 * d, target_kl=0.01 * d, line_search_shrinking_factor=0.8, line_search_max_iter=10,
+                n_critic_updates=10, learning_rate=1e-3, normalize_advantage=True, value_fitter="adam",
+                value_target="lambda_return", sub_sampling_factor=1, policy_kwargs="dict(net_arch=dict(pi=[64, 64], vf=[64, 64]))")
+
+
+def entry_times(algo: str, env_id: str, rounds: int, seed: int = 0, overrides: dict[str, Any] | None = None) -> dict[str, Any]:
     """
     :return: median seconds per iteration of each measurement (see the module docstring), FPS,
         and the entry's batch
@@ -135,19 +149,19 @@ def entry_times(algo: str, env_id: str, rounds: int, seed: int = 0) -> dict[str,
     register()
     folder = tempfile.mkdtemp(prefix="sb3pg-speed-")
     try:
-        return _entry_times(algo, env_id, rounds, seed, folder)
+        return _entry_times(algo, env_id, rounds, seed, folder, overrides or {})
     finally:
         shutil.rmtree(folder, ignore_errors=True)
 
 
-def _entry_times(algo: str, env_id: str, rounds: int, seed: int, folder: str) -> dict[str, Any]:
+def _entry_times(algo: str, env_id: str, rounds: int, seed: int, folder: str, overrides: dict[str, Any]) -> dict[str, Any]:
     def manager(hyperparams: dict[str, Any]) -> SB3PGExperimentManager:
         return SB3PGExperimentManager(argparse.Namespace(), algo, env_id, folder, hyperparams=hyperparams, seed=seed,
                                       verbose=0, eval_freq=-1)
 
-    overlapped_manager = manager({})
+    overlapped_manager = manager(dict(overrides))
     overlapped, _ = overlapped_manager.setup_experiment()
-    sequential, _ = manager({"overlap_critic_fit": False}).setup_experiment()
+    sequential, _ = manager({**overrides, "overlap_critic_fit": False}).setup_experiment()
     n_envs, n_steps = overlapped.n_envs, overlapped.n_steps
     env_only = overlapped_manager.create_envs(n_envs, no_log=True)
     theirs = ContribTRPO("MlpPolicy", overlapped_manager.create_envs(n_envs, no_log=True), seed=seed,
@@ -203,10 +217,14 @@ def _entry_times(algo: str, env_id: str, rounds: int, seed: int, folder: str) ->
     return result
 
 
-def entry_report(algo: str, env_ids: list[str], rounds: int) -> tuple[list[str], dict[str, Any]]:
-    """:return: the markdown lines of the entries' tables, and the numbers behind them"""
+def entry_report(algo: str, env_ids: list[str], rounds: int, with_contrib_defaults: bool = False) -> tuple[list[str], dict[str, Any]]:
+    """
+    :param with_contrib_defaults: Override each entry with :func:`contrib_defaults`
+    :return: the markdown lines of the entries' tables, and the numbers behind them
+    """
     report: dict[str, Any] = {}
-    lines = [f"Default `{algo}` entries as rl-zoo builds them. Each round runs {BLOCK} iterations of each in turn: env-only, "
+    what = "sb3-contrib's TRPO defaults (one env, 2048 steps, no VecNormalize) in place of" if with_contrib_defaults else "Default"
+    lines = [f"{what} `{algo}` entries as rl-zoo builds them. Each round runs {BLOCK} iterations of each in turn: env-only, "
              f"ours with the critic fit beside the rollout (the default; the block's last fit waited for within it), ours "
              f"sequential, sb3-contrib's TRPO (same settings); medians over {rounds} rounds (after one warm-up round), of "
              f"iterations (of blocks for ours with the overlap).", "",
@@ -214,7 +232,8 @@ def entry_report(algo: str, env_ids: list[str], rounds: int) -> tuple[list[str],
              "| sequential / env-only | sb3-contrib / env-only | **ours / sb3-contrib** |",
              "|---|---|---|---|---|---|---|---|---|---|"]
     for env_id in env_ids:
-        r = report[env_id] = entry_times(algo, env_id, rounds)
+        overrides = contrib_defaults(env_id) if with_contrib_defaults else None
+        r = report[env_id] = entry_times(algo, env_id, rounds, overrides=overrides)
         lines.append(f"| {env_id} | {r['n_envs']} x {r['n_steps']}{', VecNormalize' if r['normalize'] else ''} "
                      f"| {r['env_only_fps']:.0f} | {r['ours_fps']:.0f} | {r['sequential_fps']:.0f} | {r['contrib_fps']:.0f} "
                      f"| {r['ours_fps'] / r['env_only_fps']:.2f} | {r['sequential_fps'] / r['env_only_fps']:.2f} "
