@@ -72,8 +72,9 @@ class VanillaPG(PolicyGradientBase):
         (``predict`` does). Needs the batched rollout and an env with a step limit
     :param overlap_critic_fit: Fit the critic to batch ``k`` in a worker process while batch
         ``k + 1`` is collected (the batched rollout needs the critic only after its last step):
-        the same numbers as fitting first, in less wall time on a machine with a second core.
-        Off, with a warning, where it would not give the same numbers (``batched_rollout=False``,
+        the same numbers as fitting first. Off by default: it pays only where a core is free for
+        the worker (on this project's 2-vCPU machine it was slower in most measurements).
+        Asked for, it stays off, with a warning, where it would not give the same numbers (``batched_rollout=False``,
         a policy with dropout or batch norm) or its forked worker cannot run (more than one torch
         thread, no ``fork``, a daemonic process). During a rollout the model's critic is the one the
         previous batch's advantages were computed with; ``save`` waits for the fit first
@@ -114,7 +115,7 @@ class VanillaPG(PolicyGradientBase):
         clip_actions: bool = True,
         bootstrap_time_limits: bool = True,
         critic_time_feature: bool = False,
-        overlap_critic_fit: bool = True,
+        overlap_critic_fit: bool = False,
         rollout_buffer_class: type[RolloutBuffer] | None = None,
         rollout_buffer_kwargs: dict[str, Any] | None = None,
         stats_window_size: int = 100,

@@ -166,7 +166,7 @@ def test_progress_bar_counts_every_step(algo, threads):
     # In a process of its own, as a user runs it: the bar's last line shows all 96 steps done.
     # With one torch thread the critic fit's worker process is forked beside the bar's thread
     code = (f"import torch; torch.set_num_threads({threads}); from sb3_pg import {algo.__name__}; "
-            f"{algo.__name__}('MlpPolicy', 'CartPole-v1', n_steps=32, seed=0, "
+            f"{algo.__name__}('MlpPolicy', 'CartPole-v1', n_steps=32, seed=0, overlap_critic_fit=True, "
             "policy_kwargs=dict(net_arch=[8])).learn(96, progress_bar=True)")
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stderr[-2000:]

@@ -179,29 +179,31 @@ class DropoutTrunk(BaseFeaturesExtractor):
 ])
 def test_off_with_a_warning_where_it_would_not_be_exact(algo, kwargs, reason):
     with pytest.warns(UserWarning, match=f"overlap_critic_fit=True is off for this {algo.__name__}: .*{reason}"):
-        model = algo("MlpPolicy", "CartPole-v1", n_steps=32, **kwargs)
+        model = algo("MlpPolicy", "CartPole-v1", n_steps=32, overlap_critic_fit=True, **kwargs)
     assert model.overlapped_fit is None
     model.learn(64)  # and it trains, fitting sequentially
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        assert algo("MlpPolicy", "CartPole-v1", n_steps=32, overlap_critic_fit=False, **kwargs).overlapped_fit is None
+        assert algo("MlpPolicy", "CartPole-v1", n_steps=32, **kwargs).overlapped_fit is None  # the default: off, silently
 
 
-def test_on_by_default_and_kept_through_save_and_load(tmp_path):
-    model = TRPO("MlpPolicy", "CartPole-v1", n_steps=32, policy_kwargs=dict(net_arch=[8]))
-    assert model.overlap_critic_fit and model.overlapped_fit is not None
+def test_off_by_default_on_when_asked_and_kept_through_save_and_load(tmp_path):
+    default = TRPO("MlpPolicy", "CartPole-v1", n_steps=32, policy_kwargs=dict(net_arch=[8]))
+    assert not default.overlap_critic_fit and default.overlapped_fit is None
+    model = TRPO("MlpPolicy", "CartPole-v1", n_steps=32, overlap_critic_fit=True, policy_kwargs=dict(net_arch=[8]))
+    assert model.overlapped_fit is not None
     model.learn(64)
     model.save(tmp_path / "model")
     loaded = TRPO.load(tmp_path / "model", env=make_vec_env("CartPole-v1"))
     assert loaded.overlapped_fit is not None and loaded.overlapped_fit.policy is loaded.policy
     loaded.learn(64)
-    off = TRPO("MlpPolicy", "CartPole-v1", n_steps=32, overlap_critic_fit=False)
+    off = TRPO("MlpPolicy", "CartPole-v1", n_steps=32)
     off.save(tmp_path / "off")
     assert TRPO.load(tmp_path / "off").overlapped_fit is None
 
 
 def test_with_more_than_one_torch_thread_the_fit_runs_here_with_one_warning():
-    model = TRPO("MlpPolicy", "CartPole-v1", n_steps=32, seed=0, policy_kwargs=dict(net_arch=[8]))
+    model = TRPO("MlpPolicy", "CartPole-v1", n_steps=32, seed=0, overlap_critic_fit=True, policy_kwargs=dict(net_arch=[8]))
     th.set_num_threads(2)
     try:
         with pytest.warns(UserWarning, match="overlap_critic_fit=True is off for now: torch runs 2 threads") as record:

@@ -9,7 +9,7 @@ a warm-up round) runs :data:`BLOCK` iterations of each in turn, and the medians 
 - env-only: the same VecEnv, built by rl-zoo from the entry, stepped ``n_steps`` times with
   actions drawn beforehand (the floor of any rollout);
 - ours end to end (``collect_rollouts`` + ``train()``), with the critic fit beside the next
-  rollout (``overlap_critic_fit``, the default; timed by block, the block's last fit waited
+  rollout (``overlap_critic_fit=True``; timed by block, the block's last fit waited
   for within it, so that no fit runs during another measurement) and with it sequential;
 - the sequential run's phases: the rollout's steps, its batch pass (values and
   log-probabilities) and GAE after the last step, the policy gradient, the policy step and the
@@ -159,7 +159,7 @@ def _entry_times(algo: str, env_id: str, rounds: int, seed: int, folder: str, ov
         return SB3PGExperimentManager(argparse.Namespace(), algo, env_id, folder, hyperparams=hyperparams, seed=seed,
                                       verbose=0, eval_freq=-1)
 
-    overlapped_manager = manager(dict(overrides))
+    overlapped_manager = manager({**overrides, "overlap_critic_fit": True})
     overlapped, _ = overlapped_manager.setup_experiment()
     sequential, _ = manager({**overrides, "overlap_critic_fit": False}).setup_experiment()
     n_envs, n_steps = overlapped.n_envs, overlapped.n_steps
@@ -214,40 +214,53 @@ def _entry_times(algo: str, env_id: str, rounds: int, seed: int, folder: str, ov
     for who in ("sequential", "contrib"):
         result[f"{who}_fps"] = batch / (result[f"{who}_rollout"] + result[f"{who}_train"])
     result.update(n_envs=n_envs, n_steps=n_steps, normalize=bool(overlapped_manager.normalize))
+    overlapped.overlapped_fit.close()  # type: ignore[union-attr]  # its worker: no learn() ends it here
     return result
 
 
 def entry_report(algo: str, env_ids: list[str], rounds: int, with_contrib_defaults: bool = False) -> tuple[list[str], dict[str, Any]]:
     """
     :param with_contrib_defaults: Override each entry with :func:`contrib_defaults`
-    :return: the markdown lines of the entries' tables, and the numbers behind them
+    :return: the markdown lines of the entries' tables (:func:`entry_tables`), and the numbers behind them
     """
     report: dict[str, Any] = {}
-    what = "sb3-contrib's TRPO defaults (one env, 2048 steps, no VecNormalize) in place of" if with_contrib_defaults else "Default"
-    lines = [f"{what} `{algo}` entries as rl-zoo builds them. Each round runs {BLOCK} iterations of each in turn: env-only, "
-             f"ours with the critic fit beside the rollout (the default; the block's last fit waited for within it), ours "
-             f"sequential, sb3-contrib's TRPO (same settings); medians over {rounds} rounds (after one warm-up round), of "
-             f"iterations (of blocks for ours with the overlap).", "",
-             "| entry | batch | env-only FPS | ours FPS | ours sequential FPS | sb3-contrib FPS | ours / env-only "
-             "| sequential / env-only | sb3-contrib / env-only | **ours / sb3-contrib** |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
     for env_id in env_ids:
         overrides = contrib_defaults(env_id) if with_contrib_defaults else None
-        r = report[env_id] = entry_times(algo, env_id, rounds, overrides=overrides)
-        lines.append(f"| {env_id} | {r['n_envs']} x {r['n_steps']}{', VecNormalize' if r['normalize'] else ''} "
-                     f"| {r['env_only_fps']:.0f} | {r['ours_fps']:.0f} | {r['sequential_fps']:.0f} | {r['contrib_fps']:.0f} "
-                     f"| {r['ours_fps'] / r['env_only_fps']:.2f} | {r['sequential_fps'] / r['env_only_fps']:.2f} "
-                     f"| {r['contrib_fps'] / r['env_only_fps']:.2f} | **{r['ours_fps'] / r['contrib_fps']:.2f}** |")
-        print(lines[-1], flush=True)
-    lines += ["", "Milliseconds per iteration: env-only; the sequential run's rollout steps, batch pass (values and "
-              "log-probabilities) and GAE, policy gradient, policy step (CG and line search), critic fit; ours with the "
-              "overlap: rollout (waits for the fit at its end) and train(); sb3-contrib's rollout, policy step and critic fit:",
-              "", "| entry | env-only | steps | batch pass | GAE | policy gradient | policy step | critic fit "
-              "| ours rollout | ours train() | sb3-contrib rollout | sb3-contrib policy step | sb3-contrib critic fit |",
-              "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
-    for env_id, r in report.items():
-        keys = ("env_only", "sequential_steps", "batch_pass", "gae", "policy_gradient", "policy_step", "critic_fit",
-                "ours_rollout", "ours_train", "contrib_rollout", "contrib_policy_step", "contrib_critic_fit")
-        lines.append(f"| {env_id} | " + " | ".join(f"{1e3 * r[key]:.1f}" for key in keys) + " |")
-        print(lines[-1], flush=True)
+        report[env_id] = entry_times(algo, env_id, rounds, overrides=overrides)
+    report["settings"] = {"algo": algo, "rounds": rounds, "contrib_defaults": with_contrib_defaults}
+    lines = entry_tables(report)
+    print("\n".join(lines), flush=True)
     return lines, report
+
+
+def entry_tables(report: dict[str, Any]) -> list[str]:
+    """:return: the markdown tables of :func:`entry_report`'s numbers (also from a saved ``speed.json``'s ``entries``)"""
+    settings = report["settings"]
+    entries = {env_id: r for env_id, r in report.items() if env_id != "settings"}
+    what = ("sb3-contrib's TRPO defaults (one env, 2048 steps, no VecNormalize) in place of" if settings["contrib_defaults"]
+            else "Default")
+    lines = [f"{what} `{settings['algo']}` entries as rl-zoo builds them. Each round runs {BLOCK} iterations of each in "
+             f"turn: env-only, ours (the default: the critic fitted after the policy step), ours with "
+             f"overlap_critic_fit=True (the block's last fit waited for within it), sb3-contrib's TRPO (same settings); "
+             f"medians over {settings['rounds']} rounds (after one warm-up round), of iterations (of blocks with the "
+             f"overlap).", "",
+             "| entry | batch | env-only FPS | ours FPS | ours, overlap FPS | sb3-contrib FPS | ours / env-only "
+             "| overlap / env-only | sb3-contrib / env-only | **ours / sb3-contrib** | overlap / sb3-contrib |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for env_id, r in entries.items():
+        ours, overlap, contrib, env_only = r["sequential_fps"], r["ours_fps"], r["contrib_fps"], r["env_only_fps"]
+        lines.append(f"| {env_id} | {r['n_envs']} x {r['n_steps']}{', VecNormalize' if r['normalize'] else ''} "
+                     f"| {env_only:.0f} | {ours:.0f} | {overlap:.0f} | {contrib:.0f} | {ours / env_only:.2f} "
+                     f"| {overlap / env_only:.2f} | {contrib / env_only:.2f} | **{ours / contrib:.2f}** | {overlap / contrib:.2f} |")
+    lines += ["", "Milliseconds per iteration: env-only; ours (the default): the rollout's steps, its batch pass (values and "
+              "log-probabilities) and GAE, the policy gradient, the policy step (CG and line search), the critic fit; with the "
+              "overlap: the rollout (with the wait for the fit at its end) and train(); sb3-contrib's rollout, policy step and "
+              "critic fit:", "",
+              "| entry | env-only | steps | batch pass | GAE | policy gradient | policy step | critic fit "
+              "| overlap: rollout | overlap: train() | sb3-contrib rollout | sb3-contrib policy step | sb3-contrib critic fit |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    keys = ("env_only", "sequential_steps", "batch_pass", "gae", "policy_gradient", "policy_step", "critic_fit",
+            "ours_rollout", "ours_train", "contrib_rollout", "contrib_policy_step", "contrib_critic_fit")
+    for env_id, r in entries.items():
+        lines.append(f"| {env_id} | " + " | ".join(f"{1e3 * r[key]:.1f}" for key in keys) + " |")
+    return lines
