@@ -122,3 +122,6 @@ python scripts/kill_and_resume.py --out $B/resume --kill-after 500000 -- --runs 
 # Speed (one process; see docs/benchmarks.md for the machine's load when it was run)
 sb3-pg speed --envs CartPole-v1 HalfCheetah-v5 --iterations 10 --scaling --out $B/speed
 sb3-pg speed --envs CartPole-v1 --iterations 10 --episodes --out $B/speed_episodes
+# Speed at the default entries and with sb3-contrib's one-env defaults (issue 24)
+sb3-pg speed --entries HalfCheetah-v5 Hopper-v5 CartPole-v1 --iterations 5 --out $B/speed_entries
+sb3-pg speed --entries CartPole-v1 HalfCheetah-v5 --contrib-defaults --iterations 5 --out $B/speed_contrib_defaults

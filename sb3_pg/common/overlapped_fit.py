@@ -138,7 +138,7 @@ def _fit_each(connection: Connection, policy: ActorCriticPolicy, value_fitter: s
                 fit.learning_rate_schedule = as_schedule(learning_rate)  # the rate the model's schedule gives now
             logs = fit.fit_batch(batch)
             reply: tuple = ("fitted", [p.detach() for p in critic_parameters(policy)], fit.optimizer.state_dict(), logs)
-        except Exception:  # noqa: BLE001  # sent back, raised in the training process
+        except Exception:  # sent back, raised in the training process
             reply = ("failed", traceback.format_exc())
         _send(connection, reply)
 

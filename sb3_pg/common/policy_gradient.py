@@ -344,7 +344,7 @@ class PolicyGradientBase(RolloutCollection):
             self._record_critic_fit(self.overlapped_fit.result())  # type: ignore[arg-type]  # pending: not None
 
     def save(self, path: Any, exclude: Any = None, include: Any = None) -> None:
-        """SB3's ``save``, after the critic fit running beside the rollout (if one is) has ended: the model as a sequential fit leaves it."""
+        """SB3's ``save``, once the critic fit beside the rollout (if one runs) has ended: as a sequential fit leaves it."""
         self._finish_critic_fit()
         super().save(path, exclude=exclude, include=include)
 

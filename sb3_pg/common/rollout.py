@@ -17,8 +17,8 @@ from stable_baselines3.common.policies import ActorCriticPolicy
 from stable_baselines3.common.preprocessing import is_image_space
 from stable_baselines3.common.torch_layers import FlattenExtractor, MlpExtractor
 from stable_baselines3.common.type_aliases import PyTorchObs
-from torch import nn
 from stable_baselines3.common.utils import obs_as_tensor
+from torch import nn
 
 from sb3_pg.common.policy_parts import ActorModule, critic_values, distribution_inputs
 
@@ -41,8 +41,10 @@ class PlainMlpActor:
     """
 
     def __init__(self, policy: ActorCriticPolicy):
-        self.layers = [*policy.mlp_extractor.policy_net, policy.action_net]
-        self.flatten = policy.pi_features_extractor.flatten  # type: ignore[union-attr]
+        self.layers: list[nn.Module] = [*policy.mlp_extractor.policy_net, policy.action_net]
+        extractor = policy.pi_features_extractor
+        assert isinstance(extractor, FlattenExtractor)
+        self.flatten = extractor.flatten
         self.policy = policy
 
     @staticmethod
@@ -54,7 +56,8 @@ class PlainMlpActor:
                 and isinstance(policy.action_dist, (DiagGaussianDistribution, CategoricalDistribution))
                 and not _hooked(policy))
 
-    def __call__(self, obs: th.Tensor) -> tuple[th.Tensor, ...]:
+    def __call__(self, obs: PyTorchObs) -> tuple[th.Tensor, ...]:
+        assert isinstance(obs, th.Tensor), "Box observations"
         # preprocess_obs of a Box is obs.float(); FlattenExtractor is nn.Flatten
         x = self.flatten.forward(obs.float())
         for layer in self.layers:

@@ -220,7 +220,8 @@ def main(argv: list[str]) -> None:
     parser.add_argument("--envs", nargs="+", default=None,
                         help="envs of the one-env comparison (default: CartPole-v1 HalfCheetah-v5, unless --entries is given)")
     parser.add_argument("--entries", nargs="+", default=[], metavar="ENV",
-                        help="time the default YAML entries of these envs instead, as rl-zoo builds them (sb3_pg.zoo.speed_entry)")
+                        help="time the default YAML entries of these envs instead, as rl-zoo builds them "
+                             "(sb3_pg.zoo.speed_entry)")
     parser.add_argument("--algo", default="sb3pg_trpo", help="whose default entries --entries times")
     parser.add_argument("--contrib-defaults", action="store_true",
                         help="--entries with sb3-contrib's TRPO defaults (one env, 2048 steps) in place of the entries' settings")

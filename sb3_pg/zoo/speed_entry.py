@@ -29,11 +29,11 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-import torch as th
 from gymnasium import spaces
 from sb3_contrib import TRPO as ContribTRPO
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
 from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_pg.common.policy_gradient import PolicyGradientBase
@@ -109,7 +109,9 @@ def _after_last_step(model: PolicyGradientBase) -> dict[str, float]:
     saved = {name: getattr(buffer, name).copy() for name in ("values", "log_probs", "returns", "advantages")}
     last_values = predict_values(model.policy, model._last_obs, model.device)  # type: ignore[arg-type]
     batch_pass = _timed(lambda: fill_values_and_log_probs(model.policy, buffer, model.action_space))
-    gae = _timed(lambda: buffer.compute_returns_and_advantage(last_values=last_values, dones=model._last_episode_starts))
+    dones = model._last_episode_starts
+    assert dones is not None, "after a rollout"
+    gae = _timed(lambda: buffer.compute_returns_and_advantage(last_values=last_values, dones=dones))
     for name, value in saved.items():
         setattr(buffer, name, value)
     return {"batch_pass": batch_pass, "gae": gae}
@@ -138,7 +140,8 @@ def contrib_defaults(env_id: str) -> dict[str, Any]:
     return dict(n_envs=1, normalize=False, n_steps=2048, batch_size=128, gamma=0.99, gae_lambda=0.95, cg_max_steps=15,
                 cg_damping=0.1 * d, target_kl=0.01 * d, line_search_shrinking_factor=0.8, line_search_max_iter=10,
                 n_critic_updates=10, learning_rate=1e-3, normalize_advantage=True, value_fitter="adam",
-                value_target="lambda_return", sub_sampling_factor=1, policy_kwargs="dict(net_arch=dict(pi=[64, 64], vf=[64, 64]))")
+                value_target="lambda_return", sub_sampling_factor=1,
+                policy_kwargs="dict(net_arch=dict(pi=[64, 64], vf=[64, 64]))")
 
 
 def entry_times(algo: str, env_id: str, rounds: int, seed: int = 0, overrides: dict[str, Any] | None = None) -> dict[str, Any]:
@@ -173,7 +176,7 @@ def _entry_times(algo: str, env_id: str, rounds: int, seed: int, folder: str, ov
     phases = _PhaseTimes(sequential, {"policy_gradient": "_policy_batch", "policy_step": "_guarded_policy_step",
                                       "critic_fit": "_fit_value_function"})
 
-    def rollout(model: BaseAlgorithm) -> float:
+    def rollout(model: OnPolicyAlgorithm) -> float:
         return _timed(lambda: model.collect_rollouts(_vec_env(model), callbacks[id(model)], model.rollout_buffer, n_steps))
 
     samples: dict[str, list[float]] = {}
@@ -214,11 +217,14 @@ def _entry_times(algo: str, env_id: str, rounds: int, seed: int, folder: str, ov
     for who in ("sequential", "contrib"):
         result[f"{who}_fps"] = batch / (result[f"{who}_rollout"] + result[f"{who}_train"])
     result.update(n_envs=n_envs, n_steps=n_steps, normalize=bool(overlapped_manager.normalize))
-    overlapped.overlapped_fit.close()  # type: ignore[union-attr]  # its worker: no learn() ends it here
+    if overlapped.overlapped_fit is not None:
+        overlapped.overlapped_fit.close()  # its worker: no learn() ends it here
     return result
 
 
-def entry_report(algo: str, env_ids: list[str], rounds: int, with_contrib_defaults: bool = False) -> tuple[list[str], dict[str, Any]]:
+def entry_report(
+    algo: str, env_ids: list[str], rounds: int, with_contrib_defaults: bool = False
+) -> tuple[list[str], dict[str, Any]]:
     """
     :param with_contrib_defaults: Override each entry with :func:`contrib_defaults`
     :return: the markdown lines of the entries' tables (:func:`entry_tables`), and the numbers behind them
@@ -251,7 +257,8 @@ def entry_tables(report: dict[str, Any]) -> list[str]:
         ours, overlap, contrib, env_only = r["sequential_fps"], r["ours_fps"], r["contrib_fps"], r["env_only_fps"]
         lines.append(f"| {env_id} | {r['n_envs']} x {r['n_steps']}{', VecNormalize' if r['normalize'] else ''} "
                      f"| {env_only:.0f} | {ours:.0f} | {overlap:.0f} | {contrib:.0f} | {ours / env_only:.2f} "
-                     f"| {overlap / env_only:.2f} | {contrib / env_only:.2f} | **{ours / contrib:.2f}** | {overlap / contrib:.2f} |")
+                     f"| {overlap / env_only:.2f} | {contrib / env_only:.2f} | **{ours / contrib:.2f}** "
+                     f"| {overlap / contrib:.2f} |")
     lines += ["", "Milliseconds per iteration: env-only; ours (the default): the rollout's steps, its batch pass (values and "
               "log-probabilities) and GAE, the policy gradient, the policy step (CG and line search), the critic fit; with the "
               "overlap: the rollout (with the wait for the fit at its end) and train(); sb3-contrib's rollout, policy step and "
