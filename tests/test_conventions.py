@@ -156,3 +156,36 @@ def test_zero_curvature_is_logged_as_no_step(algo):
     if algo is TRPO:
         assert logs["train/line_search_success"] == 0.0 and logs["train/line_search_backtracks"] == 0
     assert th.equal(flat_parameters(actor_parameters(model.policy)), before)
+
+
+def documented_train_names():
+    """``{name: algorithm names}`` from docs/vpg.md's table of ``train/...`` values."""
+    from pathlib import Path
+
+    lines = (Path(__file__).parent.parent / "docs" / "vpg.md").read_text().splitlines()
+    start = next(i for i, line in enumerate(lines) if line.startswith("| `train/...` |"))
+    documented = {}
+    for line in lines[start + 2:]:
+        if not line.startswith("| `"):
+            break
+        names_cell, algorithms_cell = (cell.strip() for cell in line.split("|")[1:3])
+        algorithms = {"VanillaPG", "NPG", "TRPO"} if algorithms_cell.startswith("all") else set(algorithms_cell.split(", "))
+        for name in names_cell.split(", "):
+            documented[name.strip("`")] = algorithms
+    return documented
+
+
+@pytest.mark.parametrize("algo", ALGOS)
+def test_every_documented_train_value_is_logged_and_nothing_else(algo):
+    documented = documented_train_names()
+    assert len(documented) >= 20
+    # Gaussian actions, the Adam critic and a learning_rate that sets something: every conditional row applies
+    # (TRPO's learning_rate is its Adam critic's rate, as sb3-contrib's)
+    rate = dict(learning_rate=1e-3) if algo is TRPO else dict(critic_learning_rate=1e-3)
+    model = algo("MlpPolicy", "Pendulum-v1", value_fitter="adam", **rate, **SMALL)
+    logger, output = recording_logger()
+    model.set_logger(logger)
+    model.learn(3 * 64)
+    logged = {key.removeprefix("train/") for row in output.rows for key in row if key.startswith("train/")}
+    expected = {name for name, algorithms in documented.items() if algo.__name__ in algorithms}
+    assert logged == expected
