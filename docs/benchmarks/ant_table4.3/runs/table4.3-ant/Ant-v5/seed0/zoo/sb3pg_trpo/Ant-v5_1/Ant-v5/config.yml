@@ -1,0 +1,31 @@
+!!python/object/apply:collections.OrderedDict
+- - - bootstrap_time_limits
+    - false
+  - - cg_damping
+    - 0.001
+  - - cg_max_steps
+    - 10
+  - - clip_actions
+    - false
+  - - critic_time_feature
+    - true
+  - - fisher_sample_fraction
+    - 0.5
+  - - gae_lambda
+    - 0.98
+  - - gamma
+    - 0.99
+  - - n_envs
+    - 16
+  - - n_steps
+    - 625
+  - - n_timesteps
+    - 10000000.0
+  - - policy
+    - MlpPolicy
+  - - policy_kwargs
+    - dict(net_arch=dict(pi=[32, 32], vf=[32, 32]), activation_fn=nn.ELU)
+  - - target_kl
+    - 0.01
+  - - value_target_mixing
+    - 0.1
