@@ -126,9 +126,12 @@ def test_a_killed_driver_resumes_the_grid_from_the_checkpoints_it_holds(cluster,
         rows = [line.split(",") for line in progress.read_text().splitlines()]
         iterations = [int(row[rows[0].index("time/iterations")]) for row in rows[1:] if row[rows[0].index("time/iterations")]]
         assert iterations == list(range(1, 13)), (label, seed)  # 6144 / 512 steps, each row once
-    # Nothing of the killed grid runs on (Ray ends a dead driver's tasks, and their training processes)
-    table = _processes()
-    assert not [pid for pid, (_, cmdline) in table.items() if "sb3_pg train" in cmdline and "sb3pg-run-" in cmdline]
+    # Nothing of the killed grid runs on: Ray ends a dead driver's tasks, and their training processes
+    # (in its own time: on a loaded machine a killed grid's run was seen still ending after the rerun)
+    def left_running():
+        return [pid for pid, (_, cmdline) in _processes().items() if "sb3_pg train" in cmdline and "sb3pg-run-" in cmdline]
+
+    wait_until(lambda: not left_running(), 120, what="the killed grid's training processes to end")
 
 
 def test_a_lost_node_costs_only_its_runs_in_flight(cluster, local, tmp_path):
