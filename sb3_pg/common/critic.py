@@ -123,7 +123,7 @@ def fit_minibatch_adam(
 class CriticBatch:
     """
     Everything one fit reads, gathered (and the Adam fit's shuffles drawn) before it starts: a fit
-    run in another thread then reads nothing that changes meanwhile, and draws no random numbers.
+    run in another process then needs nothing else, and draws no random numbers.
     The arguments of :meth:`CriticFit.fit`.
     """
 

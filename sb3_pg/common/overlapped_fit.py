@@ -22,6 +22,7 @@ import multiprocessing
 import os
 import pickle
 import traceback
+from collections.abc import Callable
 from multiprocessing.connection import Connection
 from typing import Any
 
@@ -69,30 +70,27 @@ def worker_blocker() -> str | None:
     return None
 
 
+def _map_leaves(value: Any, leaf: type, convert: Callable[[Any], Any]) -> Any:
+    """:return: ``value`` with each ``leaf`` inside its dicts, lists, tuples and :class:`CriticBatch` fields converted"""
+    if isinstance(value, leaf):
+        return convert(value)
+    if isinstance(value, dict):
+        return {key: _map_leaves(item, leaf, convert) for key, item in value.items()}
+    if isinstance(value, (list, tuple)):
+        return type(value)(_map_leaves(item, leaf, convert) for item in value)
+    if isinstance(value, CriticBatch):
+        return CriticBatch(**{key: _map_leaves(item, leaf, convert) for key, item in vars(value).items()})
+    return value
+
+
 def to_arrays(value: Any) -> Any:
     """:return: ``value`` with each tensor replaced by a numpy copy (pickled fast, and bit for bit)"""
-    if isinstance(value, th.Tensor):
-        return _Array(value.detach().cpu().numpy().copy())
-    if isinstance(value, dict):
-        return {key: to_arrays(item) for key, item in value.items()}
-    if isinstance(value, (list, tuple)):
-        return type(value)(to_arrays(item) for item in value)
-    if isinstance(value, CriticBatch):
-        return CriticBatch(**{key: to_arrays(item) for key, item in vars(value).items()})
-    return value
+    return _map_leaves(value, th.Tensor, lambda tensor: _Array(tensor.detach().cpu().numpy().copy()))
 
 
 def to_tensors(value: Any) -> Any:
     """The inverse of :func:`to_arrays`."""
-    if isinstance(value, _Array):
-        return th.from_numpy(value.array)
-    if isinstance(value, dict):
-        return {key: to_tensors(item) for key, item in value.items()}
-    if isinstance(value, (list, tuple)):
-        return type(value)(to_tensors(item) for item in value)
-    if isinstance(value, CriticBatch):
-        return CriticBatch(**{key: to_tensors(item) for key, item in vars(value).items()})
-    return value
+    return _map_leaves(value, _Array, lambda array: th.from_numpy(array.array))
 
 
 class _Array:

@@ -409,14 +409,16 @@ class PolicyGradientBase(RolloutCollection):
         """Log one critic fit's result under ``train/``, counting it where it was undone; :return: its logs"""
         if logs.pop("skipped", False):
             self.n_skipped_value_fits += 1
-        for key, value in logs.items():
-            self.logger.record(f"train/{key}", value)
+        self._record_train_values(logs)
         self.logger.record("train/skipped_value_fits", self.n_skipped_value_fits)
         return logs
 
-    def _record(self, logs: dict[str, Any]) -> None:
+    def _record_train_values(self, logs: dict[str, Any]) -> None:
         for key, value in logs.items():
             self.logger.record(f"train/{key}", value)
+
+    def _record(self, logs: dict[str, Any]) -> None:
+        self._record_train_values(logs)
         if self.learning_rate is not None and (self._learning_rate_sets_policy_step or self._learning_rate_sets_critic):
             # What learning_rate sets, at this update's progress (as SB3's train/learning_rate)
             self.logger.record("train/learning_rate", self.lr_schedule(self._schedule_progress))

@@ -21,7 +21,6 @@ import copy
 import json
 import platform
 import statistics
-import time
 from pathlib import Path
 from typing import Any
 
@@ -29,20 +28,13 @@ import gymnasium as gym
 import numpy as np
 import torch as th
 from sb3_contrib import TRPO as ContribTRPO
-from stable_baselines3.common.base_class import BaseAlgorithm
-from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.utils import obs_as_tensor
-from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_pg import TRPO
 from sb3_pg.common.rollout import ActionSampler
 from sb3_pg.zoo.speed_entry import entry_report
-
-
-def _action_dim(env_id: str) -> int:
-    space = gym.make(env_id).action_space
-    return int(np.prod(space.shape)) if isinstance(space, gym.spaces.Box) else 1
+from sb3_pg.zoo.timing import PhaseTimes, action_dimension, contrib_policy_step, start_learning, timed, vec_env
 
 
 def build_pair(env_id: str, n_steps: int, net: list[int], seed: int = 0) -> tuple[TRPO, ContribTRPO]:
@@ -51,7 +43,7 @@ def build_pair(env_id: str, n_steps: int, net: list[int], seed: int = 0) -> tupl
     common: dict[str, Any] = dict(n_steps=n_steps, cg_max_steps=15, n_critic_updates=10, batch_size=128, seed=seed,
                   learning_rate=1e-3, policy_kwargs=policy_kwargs)
     # sb3-contrib's KL is per action dimension: its KL and damping x d give ours the same update
-    d = _action_dim(env_id)
+    d = action_dimension(gym.make(env_id).action_space)
     # The overlap off: interleaved, its fit would run during the others' measurements (--entries times it by block)
     ours = TRPO("MlpPolicy", make_vec_env(env_id, n_envs=1, seed=seed), target_kl=0.01 * d, cg_damping=0.1 * d,
                 overlap_critic_fit=False,
@@ -60,51 +52,6 @@ def build_pair(env_id: str, n_steps: int, net: list[int], seed: int = 0) -> tupl
     theirs = ContribTRPO("MlpPolicy", make_vec_env(env_id, n_envs=1, seed=seed), target_kl=0.01, cg_damping=0.1, **common)
     theirs.policy.load_state_dict(ours.policy.state_dict())
     return ours, theirs
-
-
-def _vec_env(model: BaseAlgorithm) -> VecEnv:
-    env = model.get_env()
-    assert env is not None, "built with an env"
-    return env
-
-
-def _start(model: BaseAlgorithm) -> BaseCallback:
-    _, callback = model._setup_learn(10**12, None)
-    callback.on_training_start(locals(), globals())
-    return callback
-
-
-def _timed(function) -> float:
-    start = time.perf_counter()
-    function()
-    return time.perf_counter() - start
-
-
-class _Stopwatch:
-    """Wraps our algorithm's two update phases to time them inside its own ``train()``."""
-
-    def __init__(self, model: TRPO):
-        self.times = {"policy_step": 0.0, "value_fit": 0.0}
-        for phase, name in (("policy_step", "_policy_step"), ("value_fit", "_fit_value_function")):
-            setattr(model, name, self._wrap(phase, getattr(model, name)))
-
-    def _wrap(self, phase, method):
-        def timed(*args, **kwargs):
-            start = time.perf_counter()
-            result = method(*args, **kwargs)
-            self.times[phase] = time.perf_counter() - start
-            return result
-
-        return timed
-
-
-def _contrib_policy_step(theirs: ContribTRPO) -> float:
-    state = copy.deepcopy(theirs.policy.state_dict())
-    n_critic_updates, theirs.n_critic_updates = theirs.n_critic_updates, 0
-    seconds = _timed(theirs.train)
-    theirs.n_critic_updates = n_critic_updates
-    theirs.policy.load_state_dict(state)
-    return seconds
 
 
 def floor_times(model: TRPO, n_steps: int) -> dict[str, float]:
@@ -118,19 +65,19 @@ def floor_times(model: TRPO, n_steps: int) -> dict[str, float]:
     env = make_vec_env(model.env.envs[0].spec.id, n_envs=1, seed=7)  # type: ignore[union-attr]
     env.reset()
     actions = [np.array([env.action_space.sample()]) for _ in range(n_steps)]
-    env_step = _timed(lambda: [env.step(a) for a in actions])
+    env_step = timed(lambda: [env.step(a) for a in actions])
     sampler = ActionSampler(model.policy)
     first = env.reset()
     assert isinstance(first, np.ndarray), "Box or Discrete observations"
     obs = obs_as_tensor(first, model.device)
-    actor = _timed(lambda: [sampler(obs).cpu().numpy() for _ in range(n_steps)])
+    actor = timed(lambda: [sampler(obs).cpu().numpy() for _ in range(n_steps)])
 
     def minimal_loop() -> None:
         obs = env.reset()
         for _ in range(n_steps):
             obs = env.step(sampler(obs_as_tensor(obs, model.device)).cpu().numpy())[0]  # type: ignore[arg-type]
 
-    return {"env_step": env_step, "actor": actor, "floor": _timed(minimal_loop)}
+    return {"env_step": env_step, "actor": actor, "floor": timed(minimal_loop)}
 
 
 def iteration_times(env_id: str, n_steps: int, iterations: int, net: list[int]) -> dict[str, float]:
@@ -138,24 +85,24 @@ def iteration_times(env_id: str, n_steps: int, iterations: int, net: list[int]) 
     ours, theirs = build_pair(env_id, n_steps, net)
     ceiling = ContribTRPO("MlpPolicy", make_vec_env(env_id, n_envs=1, seed=1), n_steps=n_steps,
                           policy_kwargs=dict(net_arch=dict(pi=net, vf=net)), seed=1)
-    callbacks = {id(model): _start(model) for model in (ours, theirs, ceiling)}
-    stopwatch = _Stopwatch(ours)
+    callbacks = {id(model): start_learning(model) for model in (ours, theirs, ceiling)}
+    stopwatch = PhaseTimes(ours, {"policy_step": "_policy_step", "value_fit": "_fit_value_function"})
     samples: dict[str, list[float]] = {key: [] for key in (
         "ceiling_rollout", "ours_rollout", "ours_policy_step", "ours_value_fit", "ours_train",
         "contrib_rollout", "contrib_policy_step", "contrib_train", "env_step", "actor", "floor")}
     for i in range(iterations + 1):
         row = {
-            "ceiling_rollout": _timed(lambda: ceiling.collect_rollouts(_vec_env(ceiling), callbacks[id(ceiling)],
+            "ceiling_rollout": timed(lambda: ceiling.collect_rollouts(vec_env(ceiling), callbacks[id(ceiling)],
                                                                        ceiling.rollout_buffer, n_steps)),
-            "ours_rollout": _timed(lambda: ours.collect_rollouts(_vec_env(ours), callbacks[id(ours)], ours.rollout_buffer,
+            "ours_rollout": timed(lambda: ours.collect_rollouts(vec_env(ours), callbacks[id(ours)], ours.rollout_buffer,
                                                                  n_steps)),
-            "ours_train": _timed(ours.train),
-            "contrib_rollout": _timed(lambda: theirs.collect_rollouts(_vec_env(theirs), callbacks[id(theirs)],
+            "ours_train": timed(ours.train),
+            "contrib_rollout": timed(lambda: theirs.collect_rollouts(vec_env(theirs), callbacks[id(theirs)],
                                                                       theirs.rollout_buffer, n_steps)),
         }
-        row["ours_policy_step"], row["ours_value_fit"] = stopwatch.times["policy_step"], stopwatch.times["value_fit"]
-        row["contrib_policy_step"] = _contrib_policy_step(theirs)
-        row["contrib_train"] = _timed(theirs.train)
+        row["ours_policy_step"], row["ours_value_fit"] = stopwatch.seconds["policy_step"], stopwatch.seconds["value_fit"]
+        row["contrib_policy_step"] = contrib_policy_step(theirs)
+        row["contrib_train"] = timed(theirs.train)
         row.update(floor_times(ours, n_steps))
         if i > 0:
             for key, value in row.items():
@@ -177,13 +124,13 @@ def episode_times(env_id: str, n_envs: int, batch_episodes: int, iterations: int
     kwargs: dict[str, Any] = dict(policy_kwargs=dict(net_arch=dict(pi=[64, 64], vf=[64, 64])), seed=0)
     ours = TRPO("MlpPolicy", make_vec_env(env_id, n_envs=n_envs, seed=0), batch_episodes=batch_episodes, **kwargs)
     sb3 = TRPO("MlpPolicy", make_vec_env(env_id, n_envs=n_envs, seed=0), n_steps=256, batched_rollout=False, **kwargs)
-    callbacks = {id(model): _start(model) for model in (ours, sb3)}
+    callbacks = {id(model): start_learning(model) for model in (ours, sb3)}
     samples: dict[str, list[float]] = {"ours": [], "sb3": [], "discarded": []}
     for i in range(iterations + 1):
         before = ours.num_timesteps
-        seconds = _timed(lambda: ours.collect_rollouts(_vec_env(ours), callbacks[id(ours)], ours.rollout_buffer, 0))
+        seconds = timed(lambda: ours.collect_rollouts(vec_env(ours), callbacks[id(ours)], ours.rollout_buffer, 0))
         stepped = ours.num_timesteps - before
-        sb3_seconds = _timed(lambda: sb3.collect_rollouts(_vec_env(sb3), callbacks[id(sb3)], sb3.rollout_buffer, sb3.n_steps))
+        sb3_seconds = timed(lambda: sb3.collect_rollouts(vec_env(sb3), callbacks[id(sb3)], sb3.rollout_buffer, sb3.n_steps))
         if i > 0:
             samples["ours"].append(seconds / stepped)
             samples["sb3"].append(sb3_seconds / (sb3.n_steps * n_envs))
@@ -194,16 +141,16 @@ def episode_times(env_id: str, n_envs: int, batch_episodes: int, iterations: int
 def update_times(env_id: str, n_steps: int, net: list[int], repeats: int) -> dict[str, float]:
     """Our update and sb3-contrib's on the same rollout and weights (median of ``repeats``)."""
     ours, theirs = build_pair(env_id, n_steps, net)
-    ours.collect_rollouts(_vec_env(ours), _start(ours), ours.rollout_buffer, n_steps)
-    _start(theirs)
+    ours.collect_rollouts(vec_env(ours), start_learning(ours), ours.rollout_buffer, n_steps)
+    start_learning(theirs)
     theirs.rollout_buffer = copy.deepcopy(ours.rollout_buffer)
     start_state = copy.deepcopy(ours.policy.state_dict())
     ours_times, contrib_times = [], []
     for _ in range(repeats):
         ours.policy.load_state_dict(start_state)
-        ours_times.append(_timed(ours.train))
+        ours_times.append(timed(ours.train))
         theirs.policy.load_state_dict(start_state)
-        contrib_times.append(_timed(theirs.train))
+        contrib_times.append(timed(theirs.train))
     n_params = sum(p.numel() for p in ours.policy.parameters())
     return {"ours_train": statistics.median(ours_times), "contrib_train": statistics.median(contrib_times),
             "parameters": n_params}

@@ -23,23 +23,18 @@ import copy
 import shutil
 import statistics
 import tempfile
-import time
-from collections.abc import Callable
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
-from gymnasium import spaces
 from sb3_contrib import TRPO as ContribTRPO
-from stable_baselines3.common.base_class import BaseAlgorithm
-from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
-from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_pg.common.policy_gradient import PolicyGradientBase
 from sb3_pg.common.rollout import fill_values_and_log_probs, predict_values
 from sb3_pg.zoo import register
 from sb3_pg.zoo.experiment_manager import SB3PGExperimentManager
+from sb3_pg.zoo.timing import PhaseTimes, action_dimension, contrib_policy_step, start_learning, timed, vec_env
 
 #: Our TRPO's arguments that sb3-contrib's TRPO takes with the same meaning
 SAME_MEANING = ("n_steps", "gamma", "gae_lambda", "normalize_advantage", "cg_max_steps", "line_search_shrinking_factor",
@@ -60,47 +55,11 @@ def contrib_arguments(model: PolicyGradientBase) -> dict[str, Any]:
         raise ValueError("sb3-contrib's TRPO has an Adam critic fitted to the lambda-return and a line search: the entry "
                          f"must be our TRPO's with value_fitter='adam' and value_target='lambda_return' (got "
                          f"{type(model).__name__}, {model.value_fitter!r}, {model.value_target!r})")
-    d = int(np.prod(model.action_space.shape)) if isinstance(model.action_space, spaces.Box) else 1
+    d = action_dimension(model.action_space)
     arguments = {key: getattr(model, key) for key in SAME_MEANING if hasattr(model, key)}
     arguments["policy_kwargs"] = copy.deepcopy(model.policy_kwargs)
     arguments.update(target_kl=model.target_kl / d, cg_damping=model.cg_damping / d)  # type: ignore[attr-defined]
     return arguments
-
-
-def _timed(function: Callable[[], Any]) -> float:
-    start = time.perf_counter()
-    function()
-    return time.perf_counter() - start
-
-
-def _vec_env(model: BaseAlgorithm) -> VecEnv:
-    env = model.get_env()
-    assert env is not None, "built with an env"
-    return env
-
-
-def _start(model: BaseAlgorithm) -> BaseCallback:
-    _, callback = model._setup_learn(10**12, None)
-    callback.on_training_start(locals(), globals())
-    return callback
-
-
-class _PhaseTimes:
-    """Wraps a model's methods to time them inside its own ``train()`` (the last call's seconds)."""
-
-    def __init__(self, model: BaseAlgorithm, phases: dict[str, str]):
-        self.seconds = dict.fromkeys(phases, 0.0)
-        for phase, name in phases.items():
-            setattr(model, name, self._wrap(phase, getattr(model, name)))
-
-    def _wrap(self, phase: str, method: Callable[..., Any]) -> Callable[..., Any]:
-        def timed(*args: Any, **kwargs: Any) -> Any:
-            start = time.perf_counter()
-            result = method(*args, **kwargs)
-            self.seconds[phase] = time.perf_counter() - start
-            return result
-
-        return timed
 
 
 def _after_last_step(model: PolicyGradientBase) -> dict[str, float]:
@@ -108,22 +67,13 @@ def _after_last_step(model: PolicyGradientBase) -> dict[str, float]:
     buffer = model.rollout_buffer
     saved = {name: getattr(buffer, name).copy() for name in ("values", "log_probs", "returns", "advantages")}
     last_values = predict_values(model.policy, model._last_obs, model.device)  # type: ignore[arg-type]
-    batch_pass = _timed(lambda: fill_values_and_log_probs(model.policy, buffer, model.action_space))
+    batch_pass = timed(lambda: fill_values_and_log_probs(model.policy, buffer, model.action_space))
     dones = model._last_episode_starts
     assert dones is not None, "after a rollout"
-    gae = _timed(lambda: buffer.compute_returns_and_advantage(last_values=last_values, dones=dones))
+    gae = timed(lambda: buffer.compute_returns_and_advantage(last_values=last_values, dones=dones))
     for name, value in saved.items():
         setattr(buffer, name, value)
     return {"batch_pass": batch_pass, "gae": gae}
-
-
-def _contrib_policy_step(theirs: ContribTRPO) -> float:
-    state = copy.deepcopy(theirs.policy.state_dict())
-    n_critic_updates, theirs.n_critic_updates = theirs.n_critic_updates, 0
-    seconds = _timed(theirs.train)
-    theirs.n_critic_updates = n_critic_updates
-    theirs.policy.load_state_dict(state)
-    return seconds
 
 
 #: Iterations of each model in a row, per round
@@ -135,8 +85,7 @@ def contrib_defaults(env_id: str) -> dict[str, Any]:
     Our TRPO's arguments for sb3-contrib's TRPO defaults, one env, no ``VecNormalize`` (its KL
     and damping times the action dimension: see :func:`contrib_arguments`), to override an entry.
     """
-    space = gym.make(env_id).action_space
-    d = int(np.prod(space.shape)) if isinstance(space, spaces.Box) else 1
+    d = action_dimension(gym.make(env_id).action_space)
     return dict(n_envs=1, normalize=False, n_steps=2048, batch_size=128, gamma=0.99, gae_lambda=0.95, cg_max_steps=15,
                 cg_damping=0.1 * d, target_kl=0.01 * d, line_search_shrinking_factor=0.8, line_search_max_iter=10,
                 n_critic_updates=10, learning_rate=1e-3, normalize_advantage=True, value_fitter="adam",
@@ -172,12 +121,12 @@ def _entry_times(algo: str, env_id: str, rounds: int, seed: int, folder: str, ov
     theirs.policy.load_state_dict(overlapped.policy.state_dict())
     env_only.reset()
     actions = [np.stack([env_only.action_space.sample() for _ in range(n_envs)]) for _ in range(n_steps)]
-    callbacks = {id(model): _start(model) for model in (overlapped, sequential, theirs)}
-    phases = _PhaseTimes(sequential, {"policy_gradient": "_policy_batch", "policy_step": "_guarded_policy_step",
+    callbacks = {id(model): start_learning(model) for model in (overlapped, sequential, theirs)}
+    phases = PhaseTimes(sequential, {"policy_gradient": "_policy_batch", "policy_step": "_guarded_policy_step",
                                       "critic_fit": "_fit_value_function"})
 
     def rollout(model: OnPolicyAlgorithm) -> float:
-        return _timed(lambda: model.collect_rollouts(_vec_env(model), callbacks[id(model)], model.rollout_buffer, n_steps))
+        return timed(lambda: model.collect_rollouts(vec_env(model), callbacks[id(model)], model.rollout_buffer, n_steps))
 
     samples: dict[str, list[float]] = {}
 
@@ -187,20 +136,20 @@ def _entry_times(algo: str, env_id: str, rounds: int, seed: int, folder: str, ov
 
     for i in range(rounds + 1):
         keep = i > 0  # the first round is a warm-up
-        rows: list[dict[str, float]] = [{"env_only": _timed(lambda: [env_only.step(a) for a in actions])} for _ in range(BLOCK)]
+        rows: list[dict[str, float]] = [{"env_only": timed(lambda: [env_only.step(a) for a in actions])} for _ in range(BLOCK)]
         # A block of iterations, the last fit waited for inside it: no fit runs during another's measurement
-        ours = [{"ours_rollout": rollout(overlapped), "ours_train": _timed(overlapped.train)} for _ in range(BLOCK)]
-        ours[-1]["ours_train"] += _timed(overlapped._finish_critic_fit)
+        ours = [{"ours_rollout": rollout(overlapped), "ours_train": timed(overlapped.train)} for _ in range(BLOCK)]
+        ours[-1]["ours_train"] += timed(overlapped._finish_critic_fit)
         for row, ours_row in zip(rows, ours, strict=True):
             row.update(ours_row)
             row["sequential_rollout"] = rollout(sequential)
             row.update(_after_last_step(sequential))
-            row["sequential_train"] = _timed(sequential.train)
+            row["sequential_train"] = timed(sequential.train)
             row.update(phases.seconds)
         for row in rows:
             row["contrib_rollout"] = rollout(theirs)
-            row["contrib_policy_step"] = _contrib_policy_step(theirs)
-            row["contrib_train"] = _timed(theirs.train)
+            row["contrib_policy_step"] = contrib_policy_step(theirs)
+            row["contrib_train"] = timed(theirs.train)
         if keep:
             # Ours with the overlap: per block (its iterations depend on each other), the others per iteration
             add({"ours_iteration": sum(r["ours_rollout"] + r["ours_train"] for r in rows) / BLOCK,
