@@ -164,6 +164,11 @@ HalfCheetah-v5: &tianshou-npg
 Hopper-v5: *tianshou-npg
 Walker2d-v5: *tianshou-npg
 Ant-v5: *tianshou-npg
+# The rest of Tianshou's MuJoCo table (its examples use this one setting for every task)
+Reacher-v5: *tianshou-npg
+InvertedPendulum-v5: *tianshou-npg
+InvertedDoublePendulum-v5: *tianshou-npg
+Humanoid-v5: *tianshou-npg
 
 # ours: sb3pg_trpo.yml's Swimmer-v5 entry without the line search (TRPO = NPG + Algorithm 4)
 Swimmer-v5:

@@ -209,6 +209,11 @@ HalfCheetah-v5: &tianshou-trpo
 Hopper-v5: *tianshou-trpo
 Walker2d-v5: *tianshou-trpo
 Ant-v5: *tianshou-trpo
+# The rest of Tianshou's MuJoCo table (its examples use this one setting for every task)
+Reacher-v5: *tianshou-trpo
+InvertedPendulum-v5: *tianshou-trpo
+InvertedDoublePendulum-v5: *tianshou-trpo
+Humanoid-v5: *tianshou-trpo
 
 # rl-zoo 2.9.2's tuned sb3-contrib entry (Swimmer-v4), 2-d action: target_kl and cg_damping x 2
 Swimmer-v5:

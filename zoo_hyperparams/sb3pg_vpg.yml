@@ -151,6 +151,11 @@ HalfCheetah-v5: &mujoco-vpg
 Hopper-v5: *mujoco-vpg
 Walker2d-v5: *mujoco-vpg
 Ant-v5: *mujoco-vpg
+# The rest of Tianshou's MuJoCo table (its examples use this one setting for every task)
+Reacher-v5: *mujoco-vpg
+InvertedPendulum-v5: *mujoco-vpg
+InvertedDoublePendulum-v5: *mujoco-vpg
+Humanoid-v5: *mujoco-vpg
 
 # ours: sb3pg_trpo.yml's Swimmer-v5 batch and critic; one Adam step (lr 1e-3) per batch on the policy
 Swimmer-v5:
