@@ -36,7 +36,8 @@ def main() -> None:
     parser.add_argument("--kill-after", type=int, required=True, help="kill once the checkpoint has at least this many steps")
     own, benchmark_args = sys.argv[1 : sys.argv.index("--")], sys.argv[sys.argv.index("--") + 1 :]
     args = parser.parse_args(own)
-    command = [sys.executable, "-m", "sb3_pg", "benchmark", *benchmark_args, "--out", str(args.out)]
+    # --keep-runs: the resumed run's logs are read below
+    command = [sys.executable, "-m", "sb3_pg", "benchmark", *benchmark_args, "--out", str(args.out), "--keep-runs"]
     first = subprocess.Popen(command, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     pointer = None
     while first.poll() is None:

@@ -31,24 +31,102 @@ def _run(label, env, seed, returns, steps_per_iteration=100, algo="sb3pg_trpo"):
                 fps=50.0, progress=progress)
 
 
+def _bootstrap_interval(values, statistic, reps=20_000, seed=1):
+    # The oracle: a percentile bootstrap written here, not rliable's
+    rng = np.random.default_rng(seed)
+    values = np.asarray(values, dtype=float)
+    draws = [statistic(rng.choice(values, len(values))) for _ in range(reps)]
+    return np.percentile(draws, 2.5), np.percentile(draws, 97.5)
+
+
+def _iqm(values):
+    # The middle half of the sorted values (n divisible by 4, or the trimmed mean of scipy's definition)
+    values = np.sort(np.asarray(values, dtype=float))
+    cut = int(0.25 * len(values))
+    return values[cut:len(values) - cut].mean()
+
+
 def test_summary_numbers(tmp_path):
     runs = {("a", "CartPole-v0"): [_run("a", "CartPole-v0", 0, [10, 196, 190]), _run("a", "CartPole-v0", 1, [10, 50, 200]),
                                    _run("a", "CartPole-v0", 2, [10, 20, 30])],
             ("b", "Pendulum-v1"): [_run("b", "Pendulum-v1", 0, [-900, -500])]}
     rows = {row["label"]: row for row in summarize(tmp_path, runs)}
     finals = np.array([190.0, 200.0, 30.0])
+    # Three runs: the IQM trims nothing
     assert rows["a"]["final_return_mean"] == pytest.approx(finals.mean())
-    assert rows["a"]["final_return_se"] == pytest.approx(finals.std(ddof=1) / math.sqrt(3))
+    assert rows["a"]["final_return_iqm"] == pytest.approx(finals.mean())
+    low, high = _bootstrap_interval(finals, np.mean)
+    assert rows["a"]["final_return_mean_low"] == pytest.approx(low, abs=4.0)
+    assert rows["a"]["final_return_mean_high"] == pytest.approx(high, abs=4.0)
+    # One run: the interval is the point
+    assert rows["b"]["final_return_mean_low"] == rows["b"]["final_return_mean_high"] == -500.0
     # Solved = AverageReturn above 195 at some iteration: seed 0 at 200 steps, seed 1 at 300, seed 2 never
     assert rows["a"]["solved_fraction"] == pytest.approx(2 / 3)
     assert rows["a"]["timesteps_to_solve_mean"] == pytest.approx(250)
     assert rows["b"]["threshold"] is None and math.isnan(rows["b"]["solved_fraction"])
     table = (tmp_path / "summary.md").read_text()
-    assert "| a | CartPole-v0 | 3 | 140.0 +- 55.1 | 190 200 30 | 2/3 (> 195) | 250 |" in table
-    assert "| b | Pendulum-v1 | 1 | -500.0 +- nan |" in table and "n/a" in table
+    row_a = next(line for line in table.splitlines() if line.startswith("| a |"))
+    cells = [c.strip() for c in row_a.strip("|").split("|")]
+    assert cells[:3] == ["a", "CartPole-v0", "3"] and cells[3].startswith("140.0 [") and cells[4].startswith("140.0 [")
+    assert cells[5:8] == ["190 200 30", "2/3 (> 195)", "250"]
+    assert "| b | Pendulum-v1 | 1 | -500.0 [-500.0, -500.0] |" in table and "n/a" in table
     # The iteration at which each seed first passed the threshold (1-based), "-" for never
     assert rows["a"]["iterations_to_solve"] == "2 3 -" and "| 2 3 - |" in table
-    assert (tmp_path / "summary.csv").read_text().startswith("label,env,seeds,final_return_mean")
+    assert (tmp_path / "summary.csv").read_text().startswith("label,env,seeds,final_return_iqm")
+
+
+def test_iqm_and_its_interval_against_a_hand_bootstrap():
+    from sb3_pg.zoo.statistics import interval_estimates
+
+    values = [140.8, 48.9, 108.4, 88.6, 90.9, 95.7, 59.6, 95.4, 82.7, 166.5, 104.5, 92.9]
+    estimates = interval_estimates(values)
+    # The middle six of twelve
+    assert estimates["iqm"] == pytest.approx(_iqm(values)) == pytest.approx(np.mean([88.6, 90.9, 92.9, 95.4, 95.7, 104.5]))
+    assert estimates["mean"] == pytest.approx(np.mean(values))
+    for key, statistic in (("iqm", _iqm), ("mean", np.mean)):
+        # Two bootstraps of 2000 and 20000 resamples: endpoints within 2 (the intervals are 30 wide)
+        low, high = _bootstrap_interval(values, statistic)
+        assert estimates[f"{key}_low"] == pytest.approx(low, abs=2.0) and estimates[f"{key}_high"] == pytest.approx(high, abs=2.0)
+    # The same records, the same interval; numpy's global random state left as it was
+    np.random.seed(7)
+    expected = np.random.rand()
+    np.random.seed(7)
+    assert interval_estimates(values) == estimates and np.random.rand() == expected
+    # nan (a run with no evaluation) is left out
+    assert interval_estimates([*values, float("nan")]) == estimates
+
+
+def test_probability_of_improvement_and_the_verdict_rule():
+    from sb3_pg.zoo.statistics import probability_of_improvement, verdict
+
+    a, b = [5.0, 6.0, 7.0, 8.0, 9.0], [1.0, 2.0, 6.0, 3.0, 4.0]
+    # The oracle: the share of pairs (x from a, y from b) with x > y, ties counted half
+    pairs = [(x > y) + 0.5 * (x == y) for x in a for y in b]
+    p, low, high = probability_of_improvement(a, b)
+    assert p == pytest.approx(np.mean(pairs)) and low <= p <= high
+    assert verdict(low, high) == "ahead"
+    p, low, high = probability_of_improvement(b, a)
+    assert p == pytest.approx(1 - np.mean(pairs)) and verdict(low, high) == "behind"
+    p, low, high = probability_of_improvement([1.0, 3.0, 5.0, 7.0, 9.0], [2.0, 4.0, 6.0, 8.0, 10.0])
+    assert p == pytest.approx(0.4) and low < 0.5 < high and verdict(low, high) == "level"
+    assert verdict(0.5, 0.9) == "level" and verdict(0.51, 0.9) == "ahead" and verdict(0.1, 0.49) == "behind"
+    assert verdict(1.0, 1.0, runs_each=2) == "too few runs"
+
+
+def test_comparisons_table_and_csv(tmp_path):
+    ours = [_run("ours", "Pendulum-v1", seed, [0, value]) for seed, value in enumerate([5.0, 6.0, 7.0, 8.0, 9.0])]
+    theirs = [_run("theirs", "Pendulum-v1", seed, [0, value]) for seed, value in enumerate([1.0, 2.0, 6.0, 3.0, 4.0])]
+    for run, value in zip(ours + theirs, [50, 60, 70, 80, 90, 55, 65, 75, 85, 95], strict=True):
+        run["evaluation"] = {"mean_return": float(value)}
+    summarize(tmp_path, {("ours", "Pendulum-v1"): ours, ("theirs", "Pendulum-v1"): theirs}, [("ours", "theirs")])
+    table = (tmp_path / "summary.md").read_text()
+    (line,) = [line for line in table.splitlines() if line.startswith("| ours | theirs |")]
+    cells = [c.strip() for c in line.strip("|").split("|")]
+    assert cells[2:4] == ["Pendulum-v1", "5 / 5"] and cells[4].startswith("0.94 [") and cells[5] == "ahead"
+    # Evaluations interleaved: 0.4 of pairs, level
+    assert cells[6].startswith("0.40 [") and cells[7] == "level"
+    header, row = (tmp_path / "comparisons.csv").read_text().splitlines()
+    assert header.startswith("first,second,env,") and row.startswith("ours,theirs,Pendulum-v1,5,5,0.94")
 
 
 def test_mean_kl_is_read_where_each_library_logs_it(tmp_path):
@@ -62,31 +140,65 @@ def test_mean_kl_is_read_where_each_library_logs_it(tmp_path):
     assert rows["theirs"]["mean_kl"] == pytest.approx(0.004)
 
 
-def test_benchmark_runs_in_parallel_resumes_and_plots(tmp_path, capsys):
+def test_benchmark_runs_in_parallel_records_resumes_and_plots(tmp_path, capsys):
+    from sb3_pg.zoo.run_records import KEPT_COLUMNS, find_record, record_path
+
     args = ["--runs", "sb3pg_vpg:CartPole-v1+n_envs=1+n_steps=128", "sb3pg_npg:CartPole-v1+n_envs=1+n_steps=128",
             "--seeds", "0", "-n", "256", "--n-jobs", "2", "--out", str(tmp_path), "--per-seed"]
     main(args)
     specs = [parse_spec(text) for text in args[1:3]]
-    results = [json.loads((run_folder(tmp_path, spec, 0) / "result.json").read_text()) for spec in specs]
-    assert [r["timesteps"] for r in results] == [256, 256] and all(r["iterations"] == 2 for r in results)
-    for spec in specs:
-        folder = run_folder(tmp_path, spec, 0)
-        assert list(folder.glob("zoo/*/*/*.monitor.csv")) and list(folder.glob("zoo/*/*/progress.csv"))
-    header = next(iter(run_folder(tmp_path, specs[1], 0).glob("zoo/*/*/progress.csv"))).read_text().splitlines()[0]
-    assert "train/cg_iterations" in header and "train/entropy" in header and "train/explained_variance" in header
+    records = [find_record(tmp_path, spec.folder, spec.env, 0) for spec in specs]
+    assert [r["result"]["timesteps"] for r in records] == [256, 256] and all(r["result"]["iterations"] == 2 for r in records)
+    # Recorded: the kept progress columns only, the working folders gone
+    assert "train/entropy" in records[1]["progress"] and set(records[1]["progress"]) <= set(KEPT_COLUMNS)
+    assert len(records[1]["progress"]["time/iterations"]) == 3  # two iterations and the last update's row
+    assert not (tmp_path / "runs").exists() or not any((tmp_path / "runs").rglob("*.csv"))
     assert (tmp_path / "CartPole-v1_iterations.png").stat().st_size > 10_000
     assert (tmp_path / "CartPole-v1_iterations_per_seed.png").is_file()
 
-    # Finished runs are not run again; an unfinished one (no result.json) is
-    done = run_folder(tmp_path, specs[0], 0) / "result.json"
+    # Recorded runs are not run again; one missing from its record is
+    done = record_path(tmp_path, specs[0].folder, specs[0].env)
     stamp = done.stat().st_mtime_ns
-    (run_folder(tmp_path, specs[1], 0) / "result.json").unlink()
+    record_path(tmp_path, specs[1].folder, specs[1].env).unlink()
     capsys.readouterr()
     main(args)
     out = capsys.readouterr().out
     assert done.stat().st_mtime_ns == stamp
     assert "done sb3pg_npg" in out and "done sb3pg_vpg" not in out
-    assert len(list(run_folder(tmp_path, specs[1], 0).glob("zoo/*/*/progress.csv"))) == 1
+    assert find_record(tmp_path, specs[1].folder, specs[1].env, 0) is not None
+
+
+def test_keep_runs_keeps_the_working_folders(tmp_path):
+    spec = "sb3pg_npg:CartPole-v1+n_envs=1+n_steps=128"
+    main(["--runs", spec, "--seeds", "0", "-n", "256", "--out", str(tmp_path), "--keep-runs"])
+    folder = run_folder(tmp_path, parse_spec(spec), 0)
+    assert list(folder.glob("zoo/*/*/*.monitor.csv")) and (folder / "result.json").exists()
+    header = next(iter(folder.glob("zoo/*/*/progress.csv"))).read_text().splitlines()[0]
+    assert "train/cg_iterations" in header and "train/entropy" in header and "train/explained_variance" in header
+
+
+def test_a_record_reproduces_the_working_folders_summary_and_plots_bit_for_bit(tmp_path):
+    # The same runs summarised and plotted from their working folders, then from their records alone
+    args = ["--runs", "sb3pg_trpo:CartPole-v1+n_envs=1+n_steps=128", "sb3pg_vpg:CartPole-v1+n_envs=1+n_steps=128",
+            "--seeds", "0", "1", "-n", "384", "--n-jobs", "2", "--per-seed", "--x-axis", "timesteps",
+            "--compare", "sb3pg_trpo:CartPole-v1+n_envs=1+n_steps=128", "sb3pg_vpg:CartPole-v1+n_envs=1+n_steps=128"]
+    import shutil
+
+    from sb3_pg.zoo.benchmark import collect
+    from sb3_pg.zoo.benchmark_plots import plot
+
+    full, compact = tmp_path / "full" / "bench", tmp_path / "compact" / "bench"  # one name: the title
+    main([*args, "--out", str(compact), "--keep-runs"])  # trains, records, keeps the working folders
+    shutil.copytree(compact / "runs", full / "runs")
+    runs = collect(full, [parse_spec(args[1]), parse_spec(args[2])], [0, 1])  # no records there: the folders
+    assert all("progress" in r and "train/cg_iterations" in r["progress"] for r in runs[(args[1], "CartPole-v1")])
+    summarize(full, runs, [(args[1], args[2])])
+    plot(full, runs, "timesteps", True)
+    shutil.rmtree(compact / "runs")
+    main([*args, "--out", str(compact), "--summarize-only"])  # from the records alone
+    outputs = ["summary.md", "summary.csv", "comparisons.csv", "CartPole-v1_timesteps.png", "CartPole-v1_timesteps_per_seed.png"]
+    for name in outputs:
+        assert (compact / name).read_bytes() == (full / name).read_bytes(), name
 
 
 def test_failed_run_is_reported_and_left_out(tmp_path, capsys):
@@ -215,11 +327,13 @@ def test_evaluation_of_the_final_policy(tmp_path, spec):
     from rl_zoo3.utils import ALGOS
 
     from sb3_pg.zoo import register
+    from sb3_pg.zoo.run_records import find_record, record_path
 
-    main(["--runs", spec, "--seeds", "3", "-n", "128", "--out", str(tmp_path), "--eval-episodes", "3"])
+    main(["--runs", spec, "--seeds", "3", "-n", "128", "--out", str(tmp_path), "--eval-episodes", "3", "--keep-runs"])
     parsed = parse_spec(spec)
     folder = run_folder(tmp_path, parsed, 3)
     evaluation = json.loads((folder / "evaluation.json").read_text())
+    assert find_record(tmp_path, parsed.folder, parsed.env, 3)["evaluation"] == evaluation
     register()
     (model_path,) = folder.glob(f"zoo/*/*/{parsed.env}.zip")
     model = ALGOS[parsed.algo].load(model_path, device="cpu")
@@ -230,11 +344,12 @@ def test_evaluation_of_the_final_policy(tmp_path, spec):
     np.testing.assert_allclose(evaluation["returns"], expected, rtol=1e-5)
     assert evaluation["mean_return"] == pytest.approx(np.mean(expected))
     table = (tmp_path / "summary.md").read_text()
-    assert "deterministic evaluation" in table and f"{np.mean(expected):.1f} +- nan (1)" in table
-    # Like a run, a finished evaluation is not repeated
-    stamp = (folder / "evaluation.json").stat().st_mtime_ns
+    mean = f"{np.mean(expected):.1f}"
+    assert "deterministic evaluation" in table and f"| {mean} [{mean}, {mean}] | {mean} [{mean}, {mean}] (1) |" in table
+    # Like a run, a recorded evaluation is not repeated
+    stamp = record_path(tmp_path, parsed.folder, parsed.env).stat().st_mtime_ns
     main(["--runs", spec, "--seeds", "3", "-n", "128", "--out", str(tmp_path), "--eval-episodes", "3"])
-    assert (folder / "evaluation.json").stat().st_mtime_ns == stamp
+    assert record_path(tmp_path, parsed.folder, parsed.env).stat().st_mtime_ns == stamp
 
 
 def test_plot_keeps_each_configurations_colour_in_every_panel(tmp_path, monkeypatch):

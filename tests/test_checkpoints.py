@@ -24,7 +24,7 @@ BATCH = 1024
 
 def _benchmark(out: Path, **popen) -> subprocess.Popen:
     command = [sys.executable, "-m", "sb3_pg", "benchmark", "--runs", SPEC, "--seeds", "0", "-n", str(BUDGET),
-               "--checkpoint-freq", str(FREQ), "--out", str(out)]
+               "--checkpoint-freq", str(FREQ), "--out", str(out), "--keep-runs"]  # its logs are read
     return subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, **popen)
 
 

@@ -29,8 +29,9 @@ def cluster(tmp_path_factory):
 
 
 def _command(out: Path, *extra: str) -> list[str]:
+    # --keep-runs: the run folders the driver got back stay, to be looked at
     return [sys.executable, "-m", "sb3_pg", "benchmark", "--runs", *RUNS, "--seeds", *SEEDS, "-n", BUDGET, "--out", str(out),
-            *extra]
+            "--keep-runs", *extra]
 
 
 def _results(out: Path) -> dict[tuple[str, int], dict]:
@@ -69,8 +70,14 @@ def test_a_grid_on_two_nodes_equals_the_local_grid(cluster, local, tmp_path):
     assert len({r["node_id"] for r in results.values()}) == 2 and all(r["hostname"] for r in results.values())
     # Deterministic on CPU: the same final AverageReturn as the local runs of the same seeds
     assert _final_returns(out) == _final_returns(local)
-    # The driver's --out holds each run folder whole (no shared file system)
+    # The driver's --out holds each run folder whole (no shared file system), and each run's record
     assert all((out / "runs").rglob("CartPole-v1.zip"))
+    from sb3_pg.zoo.benchmark import parse_spec
+    from sb3_pg.zoo.run_records import find_record
+
+    for label, seed in results:
+        spec = parse_spec(label)
+        assert find_record(out, spec.folder, spec.env, seed)["result"]["node_id"] == results[(label, seed)]["node_id"]
     print({key: r["node_id"][:8] for key, r in results.items()})
 
 

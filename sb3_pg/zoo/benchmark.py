@@ -10,18 +10,20 @@ algorithm's rl-zoo YAML) and hyperparameter overrides (``+gae_lambda=0.96``)::
     sb3-pg benchmark --algos sb3pg_trpo trpo --envs CartPole-v1 Pendulum-v1 \\
         --conf-dir zoo_hyperparams/benchmark --seeds 0 1 2 3 4 -n 100000 --n-jobs 2 --out bench
 
-Each run trains with ``sb3-pg train ... --progress-csv`` in its own folder
+Each run trains with ``sb3-pg train ... --progress-csv`` in its own working folder
 ``<out>/runs/<label>/<env>/seed<k>/`` (rl-zoo's monitor CSVs, ``progress.csv`` with every
 ``train/`` diagnostic per iteration, the model) and writes ``result.json`` (wall time, FPS) when it
-finishes; a run with a ``result.json`` is not re-run, an unfinished one is started again, or,
-with ``--checkpoint-freq STEPS``, resumed from its last checkpoint (taken at most every STEPS
-steps: a killed run loses no more; see :mod:`sb3_pg.zoo.checkpoints`).
-With ``--eval-episodes N`` each finished run's final policy is also evaluated: ``N`` episodes with
+finishes. With ``--eval-episodes N`` its final policy is then evaluated: ``N`` episodes with
 deterministic actions on a fresh env (seed ``10000 + seed``; the run's ``VecNormalize``
-statistics, frozen, where it had them), written to ``evaluation.json`` (once: like a run, a
-finished evaluation is not repeated). ``<out>/summary.md``, ``<out>/summary.csv`` and
-``<out>/<env>_*.png`` are rewritten from all finished runs at the end (or alone with
-``--summarize-only``).
+statistics, frozen, where it had them), written to ``evaluation.json``. Then the run's compact
+record (its result, its evaluation and the progress columns the summaries and plots read) goes
+into ``<out>/data/<label>/<env>.json.gz`` and the working folder is removed, unless
+``--keep-runs`` (:mod:`sb3_pg.zoo.run_records`). A recorded run is not re-run; an unfinished one
+is started again, or, with ``--checkpoint-freq STEPS``, resumed from its last checkpoint (taken
+at most every STEPS steps: a killed run loses no more; see :mod:`sb3_pg.zoo.checkpoints`).
+``<out>/summary.md``, ``<out>/summary.csv`` and ``<out>/<env>_*.png`` are rewritten from the
+records at the end (or alone with ``--summarize-only``), with the statistics of
+:mod:`sb3_pg.zoo.statistics`.
 """
 
 import argparse
@@ -40,6 +42,7 @@ from typing import Any
 
 import numpy as np
 
+from sb3_pg.zoo import run_records
 from sb3_pg.zoo.checkpoints import POINTER as CHECKPOINT_POINTER
 from sb3_pg.zoo.config import EXPERIMENTS, UsageError
 
@@ -122,11 +125,14 @@ def run_folder(out: Path, spec: Spec, seed: int) -> Path:
 
 def run_one(out: Path, spec: Spec, seed: int, n_timesteps: int | None, checkpoint_freq: int = 0) -> dict:
     """
-    Train one (spec, seed) unless its result.json exists; :return: the result
+    Train one (spec, seed) unless it is recorded or its result.json exists; :return: the result
 
     An unfinished run starts again, or, with ``checkpoint_freq``, resumes from its checkpoint
     (``sb3-pg train --checkpoint-freq``); its wall time is that of all its attempts.
     """
+    record = run_records.find_record(out, spec.folder, spec.env, seed)
+    if record is not None:
+        return record["result"]
     folder = run_folder(out, spec, seed)
     result_path = folder / "result.json"
     if result_path.exists():
@@ -180,9 +186,13 @@ EVALUATION_SEED_OFFSET = 10_000
 
 def evaluate_run(out: Path, spec: Spec, seed: int, n_episodes: int) -> dict:
     """
-    Evaluate a finished run's final model with deterministic actions, unless its
-    ``evaluation.json`` exists; :return: the evaluation (``{}`` for an unfinished run)
+    Evaluate a finished run's final model with deterministic actions, unless it is recorded or
+    its ``evaluation.json`` exists; :return: the evaluation (``{}`` for an unfinished run, or a
+    run recorded without one: its model is gone)
     """
+    record = run_records.find_record(out, spec.folder, spec.env, seed)
+    if record is not None and record["evaluation"] is not None:
+        return record["evaluation"]
     folder = run_folder(out, spec, seed)
     path = folder / "evaluation.json"
     if path.exists():
@@ -219,6 +229,34 @@ def evaluate_run(out: Path, spec: Spec, seed: int, n_episodes: int) -> dict:
     return evaluation
 
 
+def record_run(out: Path, spec: Spec, seed: int, keep_runs: bool = False) -> bool:
+    """
+    Write a finished run's compact record (:mod:`sb3_pg.zoo.run_records`) and, unless
+    ``keep_runs``, remove its working folder; :return: whether the run is recorded (now or before)
+    """
+    folder = run_folder(out, spec, seed)
+    result_path = folder / "result.json"
+    record = run_records.find_record(out, spec.folder, spec.env, seed)
+    if not result_path.exists():
+        return record is not None
+    evaluation_path = folder / "evaluation.json"
+    evaluation = json.loads(evaluation_path.read_text()) if evaluation_path.exists() else None
+    # A kept folder is recorded once (again only to add an evaluation made since)
+    if record is None or (record["evaluation"] is None and evaluation is not None):
+        run_records.add_record(out, spec.folder, spec.label, spec.algo, spec.env, seed, json.loads(result_path.read_text()),
+                               evaluation, read_progress(progress_path(folder)))
+    if not keep_runs:
+        shutil.rmtree(folder)
+    return True
+
+
+def complete_run(out: Path, spec: Spec, seed: int, eval_episodes: int, keep_runs: bool) -> None:
+    """A finished run's evaluation (if asked), then its record: what follows training, as each run ends."""
+    if eval_episodes:
+        evaluate_run(out, spec, seed, eval_episodes)
+    record_run(out, spec, seed, keep_runs)
+
+
 def progress_path(folder: Path) -> Path:
     (path,) = folder.glob("zoo/*/*/progress.csv")
     return path
@@ -246,21 +284,19 @@ def series(progress: dict[str, np.ndarray], key: str) -> np.ndarray:
     return np.pad(values, (0, n_iterations - len(values)), constant_values=np.nan)
 
 
-def _mean_se(values: np.ndarray) -> tuple[float, float]:
-    values = values[~np.isnan(values)]
-    if len(values) == 0:
-        return math.nan, math.nan
-    se = values.std(ddof=1) / math.sqrt(len(values)) if len(values) > 1 else math.nan
-    return float(values.mean()), float(se)
-
-
 def collect(out: Path, specs: list[Spec], seeds: list[int]) -> dict[tuple[str, str], list[dict]]:
-    """:return: finished runs per (label, env), each with its progress columns under ``progress``"""
+    """
+    :return: finished runs per (label, env), each with its progress columns under ``progress``:
+        from its record, else (finished, not yet recorded) from its working folder
+    """
     runs: dict[tuple[str, str], list[dict]] = {}
     for spec in specs:
         for seed in seeds:
+            record = run_records.find_record(out, spec.folder, spec.env, seed)
             result_path = run_folder(out, spec, seed) / "result.json"
-            if result_path.exists():
+            if record is not None:
+                runs.setdefault((spec.label, spec.env), []).append(run_records.as_run(record))
+            elif result_path.exists():
                 result = json.loads(result_path.read_text())
                 result["progress"] = read_progress(progress_path(result_path.parent))
                 evaluation_path = result_path.parent / "evaluation.json"
@@ -270,61 +306,162 @@ def collect(out: Path, specs: list[Spec], seeds: list[int]) -> dict[tuple[str, s
     return runs
 
 
-def summarize(out: Path, runs: dict[tuple[str, str], list[dict]]) -> list[dict]:
-    """Write summary.md and summary.csv; :return: the summary rows"""
+def _per_seed(values: list[float]) -> str:
+    return " ".join(f"{v:.0f}" for v in values if not math.isnan(v))
+
+
+def summarize(out: Path, runs: dict[tuple[str, str], list[dict]], compare: list[tuple[str, str]] | None = None) -> list[dict]:
+    """
+    Write summary.md and summary.csv (and comparisons.csv, for ``compare``); :return: the summary rows
+
+    :param compare: pairs of configuration labels: for each env both ran, the probability that a
+        run of the first beats one of the second, with its interval and verdict
+        (:mod:`sb3_pg.zoo.statistics`), on the final AverageReturn and on the evaluation
+    """
+    from sb3_pg.zoo.statistics import interval_estimates
+
     rows: list[dict[str, Any]] = []
     for (label, env), results in runs.items():
+        results = sorted(results, key=lambda r: r["seed"])
         threshold = solved_threshold(env)
         finals, reached, reached_iteration = [], [], []
         for result in results:
             average_return = series(result["progress"], "rollout/ep_rew_mean")
-            finals.append(average_return[-1])
+            finals.append(float(average_return[-1]))
             above = np.flatnonzero(average_return > threshold) if threshold is not None else np.array([], dtype=int)
             reached.append(series(result["progress"], "time/total_timesteps")[above[0]] if len(above) else math.nan)
             reached_iteration.append(int(above[0]) + 1 if len(above) else None)
-        final_mean, final_se = _mean_se(np.array(finals))
-        evaluations = np.array([r["evaluation"]["mean_return"] if "evaluation" in r else math.nan for r in results])
-        eval_mean, eval_se = _mean_se(evaluations)
+        evaluations = [r["evaluation"]["mean_return"] if "evaluation" in r else math.nan for r in results]
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)  # a run with no KL logged
             kl = float(np.nanmean([np.nanmean(series(r["progress"], kl_key(r["algo"]))) for r in results]))
         solved = [not math.isnan(r) for r in reached]
-        rows.append(dict(
-            label=label, env=env, seeds=len(results), final_return_mean=final_mean, final_return_se=final_se,
+        row: dict[str, Any] = dict(label=label, env=env, seeds=len(results))
+        row.update({f"final_return_{k}": v for k, v in interval_estimates(finals).items()})
+        row.update(
             threshold=threshold, solved_fraction=float(np.mean(solved)) if threshold is not None else math.nan,
             timesteps_to_solve_mean=float(np.mean([r for r in reached if not math.isnan(r)])) if any(solved) else math.nan,
             timesteps=int(np.mean([r["timesteps"] for r in results])),
             wall_time_s=float(np.mean([r["wall_time_s"] for r in results])), fps=float(np.mean([r["fps"] for r in results])),
-            per_seed=" ".join(f"{v:.0f}" for v in finals), mean_kl=kl,
-            eval_return_mean=eval_mean, eval_return_se=eval_se, eval_seeds=int(np.sum(~np.isnan(evaluations))),
-            eval_per_seed=" ".join(f"{v:.0f}" for v in evaluations if not math.isnan(v)),
-            iterations_to_solve=" ".join("-" if i is None else str(i) for i in reached_iteration),
-        ))
+            per_seed=_per_seed(finals), mean_kl=kl, eval_seeds=int(np.sum(~np.isnan(evaluations))))
+        row.update({f"eval_return_{k}": v for k, v in interval_estimates(evaluations).items()})
+        row.update(eval_per_seed=_per_seed(evaluations), seed_list=" ".join(str(r["seed"]) for r in results),
+                   iterations_to_solve=" ".join("-" if i is None else str(i) for i in reached_iteration))
+        rows.append(row)
     with open(out / "summary.csv", "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=list(rows[0]) if rows else ["label"])
         writer.writeheader()
         writer.writerows(rows)
     # A title, so that the docs build the summary as a page of its own
     evaluated = any(r["eval_seeds"] for r in rows)
-    eval_header = " deterministic evaluation (mean +- s.e.) | evaluation per seed |" if evaluated else ""
+    eval_header = (" deterministic evaluation: IQM [95% CI] | mean [95% CI] | evaluation per seed |" if evaluated else "")
     lines = [f"# Benchmark summary: {out.name}", "",
-             "| configuration | env | seeds | final AverageReturn (mean +- s.e.) | per seed | solved (threshold) "
+             "Final AverageReturn: the mean return of the last 100 training episodes at the end of each run. "
+             "IQM and mean over the runs with 95% stratified-bootstrap confidence intervals (rliable; "
+             "`sb3_pg.zoo.statistics`).", "",
+             "| configuration | env | seeds | final AverageReturn: IQM [95% CI] | mean [95% CI] | per seed | solved (threshold) "
              "| timesteps to solve (mean of solved) | timesteps | wall time per run (s) | FPS "
              "| mean KL per update (as logged; sb3-contrib: per action dimension) "
              "| iterations to solve, per seed |" + eval_header,
-             "|---|---|---|---|---|---|---|---|---|---|---|---|" + ("---|---|" if evaluated else "")]
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|" + ("---|---|---|" if evaluated else "")]
     for r in rows:
         solved_text = (f"{round(r['solved_fraction'] * r['seeds'])}/{r['seeds']} (> {r['threshold']:g})"
                        if r["threshold"] is not None else "n/a")
         to_solve = f"{r['timesteps_to_solve_mean']:.0f}" if not math.isnan(r["timesteps_to_solve_mean"]) else "-"
-        lines.append(f"| {r['label']} | {r['env']} | {r['seeds']} | {r['final_return_mean']:.1f} +- {r['final_return_se']:.1f} "
+        lines.append(f"| {r['label']} | {r['env']} | {r['seeds']} | {_interval(r, 'final_return_iqm')} "
+                     f"| {_interval(r, 'final_return_mean')} "
                      f"| {r['per_seed']} | {solved_text} | {to_solve} | {r['timesteps']} | {r['wall_time_s']:.0f} "
                      f"| {r['fps']:.0f} "
                      f"| {r['mean_kl']:.2g} | {r['iterations_to_solve']} |"
-                     + (f" {r['eval_return_mean']:.1f} +- {r['eval_return_se']:.1f} ({r['eval_seeds']}) | {r['eval_per_seed']} |"
-                        if evaluated else ""))
+                     + (f" {_interval(r, 'eval_return_iqm')} | {_interval(r, 'eval_return_mean')} ({r['eval_seeds']})"
+                        f" | {r['eval_per_seed']} |" if evaluated else ""))
+    if compare:
+        lines += ["", *comparison_lines(out, runs, compare)]
     (out / "summary.md").write_text("\n".join(lines) + "\n")
     return rows
+
+
+def _interval(row: dict[str, Any], key: str) -> str:
+    from sb3_pg.zoo.statistics import format_interval
+
+    return format_interval(row[key], row[f"{key}_low"], row[f"{key}_high"])
+
+
+def comparison_lines(out: Path, runs: dict[tuple[str, str], list[dict]], compare: list[tuple[str, str]]) -> list[str]:
+    """Write comparisons.csv; :return: its markdown table: per pair and env, P(first > second) with its interval and verdict"""
+    from sb3_pg.zoo.statistics import MIN_RUNS_FOR_VERDICT, format_interval, probability_of_improvement, verdict
+
+    rows = []
+    for first, second in compare:
+        for env in sorted({env for label, env in runs if label == first} & {env for label, env in runs if label == second}):
+            a, b = runs[(first, env)], runs[(second, env)]
+            row: dict[str, Any] = dict(first=first, second=second, env=env, seeds_first=len(a), seeds_second=len(b))
+            for measure, values in (("final", lambda r: series(r["progress"], "rollout/ep_rew_mean")[-1]),
+                                    ("eval", lambda r: r["evaluation"]["mean_return"] if "evaluation" in r else math.nan)):
+                p, low, high = probability_of_improvement([values(r) for r in a], [values(r) for r in b])
+                runs_each = min(np.sum(~np.isnan([values(r) for r in a])), np.sum(~np.isnan([values(r) for r in b])))
+                row.update({f"{measure}_p_improvement": p, f"{measure}_low": low, f"{measure}_high": high,
+                            f"{measure}_verdict": "" if math.isnan(p) else verdict(low, high, int(runs_each))})
+            rows.append(row)
+    with open(out / "comparisons.csv", "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]) if rows else ["first"])
+        writer.writeheader()
+        writer.writerows(rows)
+    lines = ["## Comparisons", "",
+             "P(first > second): the probability that a run of the first configuration ends above one of the second "
+             "(ties half), with its 95% bootstrap CI. Verdict: *ahead* if the CI lies above 0.5, *behind* if below, "
+             f"*level* otherwise; *too few runs* with fewer than {MIN_RUNS_FOR_VERDICT} on a side.", "",
+             "| first | second | env | seeds | final AverageReturn: P(first > second) [95% CI] | verdict "
+             "| evaluation: P(first > second) [95% CI] | verdict |", "|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['first']} | {r['second']} | {r['env']} | {r['seeds_first']} / {r['seeds_second']} "
+                     f"| {format_interval(r['final_p_improvement'], r['final_low'], r['final_high'], 2)} | {r['final_verdict']} "
+                     f"| {format_interval(r['eval_p_improvement'], r['eval_low'], r['eval_high'], 2)} "
+                     f"| {r['eval_verdict'] or '-'} |")
+    return lines
+
+
+def _checked_specs(args: argparse.Namespace) -> list[Spec]:
+    """:return: the specs the arguments name; :raises UsageError: for arguments that do not go together"""
+    if bool(args.algos) != bool(args.envs):
+        raise UsageError("--algos and --envs go together")
+    texts = list(args.runs)
+    for env_id in args.envs:
+        for algo in args.algos:
+            config = args.conf_dir / f"{algo}.yml" if args.conf_dir is not None else None
+            texts.append(f"{algo}:{env_id}" + (f"@{config}" if config is not None and config.is_file() else ""))
+    if not texts:
+        raise UsageError("nothing to run: give --runs, or --algos with --envs")
+    specs = [parse_spec(text) for text in texts]
+    labels = {spec.label for spec in specs}
+    for pair in args.compare:
+        for label in pair:
+            if label not in labels:
+                raise UsageError(f"--compare {label!r} is not one of the runs: {sorted(labels)}")
+    if args.n_jobs < 1:
+        raise UsageError(f"--n-jobs must be >= 1, got {args.n_jobs}")
+    if args.checkpoint_freq < 0:
+        raise UsageError(f"--checkpoint-freq must be >= 0, got {args.checkpoint_freq}")
+    if args.eval_episodes < 0:
+        raise UsageError(f"--eval-episodes must be >= 0, got {args.eval_episodes}")
+    return specs
+
+
+def _train(args: argparse.Namespace, todo: list[tuple[Spec, int]]) -> None:
+    """The unrecorded runs, on Ray or in local worker threads (each recorded as it ends)"""
+    if args.ray is not None:
+        from sb3_pg.zoo.cluster import run_on_ray
+
+        run_on_ray(args.ray, args.out, todo, args.n_timesteps, args.checkpoint_freq, args.cpus_per_run)
+        return
+
+    def train_and_complete(job: tuple[Spec, int]) -> None:
+        # Each run recorded as it ends: a grid stopped midway keeps every finished run compact
+        if run_one(args.out, job[0], job[1], args.n_timesteps, args.checkpoint_freq):
+            complete_run(args.out, job[0], job[1], args.eval_episodes, args.keep_runs)
+
+    with ThreadPoolExecutor(args.n_jobs) as pool:
+        list(pool.map(train_and_complete, todo))
 
 
 def main(argv: list[str]) -> None:
@@ -350,41 +487,30 @@ def main(argv: list[str]) -> None:
                         help="a checkpoint of each run at most every this many steps; an unfinished run resumes from it")
     parser.add_argument("--eval-episodes", type=int, default=0,
                         help="evaluate each finished run's final policy over this many deterministic episodes")
+    parser.add_argument("--compare", nargs=2, action="append", default=[], metavar=("FIRST", "SECOND"),
+                        help="two configurations (as given to --runs): P(a run of FIRST beats one of SECOND) per env, "
+                             "with its CI and verdict, in the summary (repeatable)")
+    parser.add_argument("--keep-runs", action="store_true",
+                        help="keep each recorded run's working folder (logs, model) instead of removing it")
     args = parser.parse_args(argv)
-    if bool(args.algos) != bool(args.envs):
-        raise UsageError("--algos and --envs go together")
-    texts = list(args.runs)
-    for env_id in args.envs:
-        for algo in args.algos:
-            config = args.conf_dir / f"{algo}.yml" if args.conf_dir is not None else None
-            texts.append(f"{algo}:{env_id}" + (f"@{config}" if config is not None and config.is_file() else ""))
-    if not texts:
-        raise UsageError("nothing to run: give --runs, or --algos with --envs")
-    specs = [parse_spec(text) for text in texts]
-    if args.n_jobs < 1:
-        raise UsageError(f"--n-jobs must be >= 1, got {args.n_jobs}")
-    if args.checkpoint_freq < 0:
-        raise UsageError(f"--checkpoint-freq must be >= 0, got {args.checkpoint_freq}")
-    if args.eval_episodes < 0:
-        raise UsageError(f"--eval-episodes must be >= 0, got {args.eval_episodes}")
+    specs = _checked_specs(args)
     args.out.mkdir(parents=True, exist_ok=True)
+    jobs = [(spec, seed) for seed in args.seeds for spec in specs]
     if not args.summarize_only:
-        jobs = [(spec, seed) for seed in args.seeds for spec in specs]
-        if args.ray is not None:
-            from sb3_pg.zoo.cluster import run_on_ray
-
-            run_on_ray(args.ray, args.out, jobs, args.n_timesteps, args.checkpoint_freq, args.cpus_per_run)
-        else:
-            with ThreadPoolExecutor(args.n_jobs) as pool:
-                list(pool.map(lambda job: run_one(args.out, job[0], job[1], args.n_timesteps, args.checkpoint_freq), jobs))
-    if args.eval_episodes:
-        for seed in args.seeds:
-            for spec in specs:
-                evaluate_run(args.out, spec, seed, args.eval_episodes)
+        _train(args, [(spec, seed) for spec, seed in jobs
+                      if run_records.find_record(args.out, spec.folder, spec.env, seed) is None])
+    # Finished runs not recorded yet (from Ray, or from an earlier version's working folders)
+    for spec, seed in jobs:
+        complete_run(args.out, spec, seed, args.eval_episodes, args.keep_runs)
+    unevaluated = [f"{spec.label} seed {seed}" for spec, seed in jobs if args.eval_episodes
+                   and (record := run_records.find_record(args.out, spec.folder, spec.env, seed)) is not None
+                   and record["evaluation"] is None]
+    if unevaluated:
+        print(f"no evaluation (recorded without one, its model removed): {', '.join(unevaluated)}", flush=True)
     runs = collect(args.out, specs, args.seeds)
     if not runs:
         raise UsageError(f"no finished runs under {args.out}")
-    summarize(args.out, runs)
+    summarize(args.out, runs, [tuple(pair) for pair in args.compare])
     from sb3_pg.zoo.benchmark_plots import plot  # matplotlib: only here
 
     for path in plot(args.out, runs, args.x_axis, args.per_seed):

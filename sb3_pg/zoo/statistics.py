@@ -1,0 +1,150 @@
+"""
+The benchmark's statistics, computed with ``rliable`` (Agarwal et al., NeurIPS 2021): the
+interquartile mean (IQM) and the mean of a configuration's runs with 95% stratified-bootstrap
+confidence intervals, and the probability that one configuration's run beats another's with
+its own interval.
+
+One rule turns an interval into a verdict word (:func:`verdict`): A is **ahead** of B where the
+whole 95% interval of P(A > B) lies above 0.5, **behind** where it lies below, and **level**
+otherwise; with fewer than :data:`MIN_RUNS_FOR_VERDICT` runs on a side, **too few runs** (two
+runs each that happen to be ordered give an interval of one point). With 5 seeds a side the
+interval is wide: "level" means the runs do not decide.
+
+Every interval is a percentile bootstrap of :data:`BOOTSTRAP_REPS` resamples from a fixed random
+state, so a summary is the same on every run of the same records. With fewer than 4 runs the IQM
+trims nothing and equals the mean.
+"""
+
+import warnings
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+
+#: Bootstrap resamples per interval (rliable's default for performance profiles)
+BOOTSTRAP_REPS = 2000
+CONFIDENCE = 0.95
+#: Runs a side below which no verdict is given
+MIN_RUNS_FOR_VERDICT = 3
+#: The random state each interval starts from
+BOOTSTRAP_SEED = 0
+
+
+def _rliable():
+    # rliable (and its arch, pandas) only where statistics are asked for
+    from rliable import library, metrics
+
+    return library, metrics
+
+
+def _random_state() -> np.random.RandomState:
+    return np.random.RandomState(BOOTSTRAP_SEED)
+
+
+def _seeded(function: Callable[..., Any], *args: Any, **kwargs: Any) -> Any:
+    """``function`` with numpy's global random state at :data:`BOOTSTRAP_SEED`, restored after"""
+    # rliable's stratified bootstrap draws its indices from numpy's global state, not from the
+    # random_state it is given (which arch's independent bootstrap uses); arch warns that the
+    # RandomState argument will become a Generator one: rliable passes it so
+    state = np.random.get_state()
+    np.random.seed(BOOTSTRAP_SEED)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", FutureWarning)
+            return function(*args, **kwargs)
+    finally:
+        np.random.set_state(state)
+
+
+def _scores(values: Sequence[float]) -> np.ndarray:
+    # rliable's layout: runs x tasks (one task here)
+    scores = np.asarray(values, dtype=float)
+    return scores[~np.isnan(scores)].reshape(-1, 1)
+
+
+def interval_estimates(values: Sequence[float]) -> dict[str, float]:
+    """
+    :param values: one score per run (``nan`` ignored)
+    :return: ``iqm``, ``iqm_low``, ``iqm_high``, ``mean``, ``mean_low``, ``mean_high`` (``nan``
+        with no run; the interval collapses to the point with one)
+    """
+    scores = _scores(values)
+    keys = ("iqm", "iqm_low", "iqm_high", "mean", "mean_low", "mean_high")
+    if len(scores) == 0:
+        return dict.fromkeys(keys, float("nan"))
+    library, metrics = _rliable()
+    point, interval = _seeded(
+        library.get_interval_estimates, {"x": scores}, lambda s: np.array([metrics.aggregate_iqm(s), metrics.aggregate_mean(s)]),
+        reps=BOOTSTRAP_REPS, confidence_interval_size=CONFIDENCE, random_state=_random_state())
+    (iqm, mean), ((iqm_low, mean_low), (iqm_high, mean_high)) = point["x"], interval["x"]
+    return dict(iqm=float(iqm), iqm_low=float(iqm_low), iqm_high=float(iqm_high),
+                mean=float(mean), mean_low=float(mean_low), mean_high=float(mean_high))
+
+
+def probability_of_improvement(first: Sequence[float], second: Sequence[float]) -> tuple[float, float, float]:
+    """
+    :return: P(a run of ``first`` scores above one of ``second``; ties count half) and its 95%
+        interval, from independent resamples of each side's runs (``nan`` if a side has none)
+    """
+    x, y = _scores(first), _scores(second)
+    if len(x) == 0 or len(y) == 0:
+        return float("nan"), float("nan"), float("nan")
+    library, metrics = _rliable()
+    point, interval = _seeded(
+        library.get_interval_estimates, {"pair": (x, y)}, metrics.probability_of_improvement,
+        reps=BOOTSTRAP_REPS, confidence_interval_size=CONFIDENCE, random_state=_random_state())
+    low, high = np.ravel(interval["pair"])
+    return float(point["pair"]), float(low), float(high)
+
+
+def verdict(low: float, high: float, runs_each: int = MIN_RUNS_FOR_VERDICT) -> str:
+    """
+    :param runs_each: the fewer of the two sides' runs
+    :return: the verdict word of a 95% interval of P(A > B): ``ahead``, ``behind``, ``level``, or
+        ``too few runs``
+    """
+    if runs_each < MIN_RUNS_FOR_VERDICT:
+        return "too few runs"
+    if low > 0.5:
+        return "ahead"
+    if high < 0.5:
+        return "behind"
+    return "level"
+
+
+def format_interval(point: float, low: float, high: float, digits: int = 1) -> str:
+    """:return: ``point [low, high]``, or ``-`` for no value"""
+    if np.isnan(point):
+        return "-"
+    return f"{point:.{digits}f} [{low:.{digits}f}, {high:.{digits}f}]"
+
+
+def normalized(scores: np.ndarray, low: np.ndarray, high: np.ndarray) -> np.ndarray:
+    """:return: ``(scores - low) / (high - low)`` per task (the last axis): 0 at ``low``, 1 at ``high``"""
+    return (np.asarray(scores, dtype=float) - low) / (high - low)
+
+
+def aggregate_estimates(score_dict: dict[str, np.ndarray]) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+    """
+    :param score_dict: per configuration, normalised scores, runs x tasks
+    :return: rliable's point estimates and 95% stratified-bootstrap intervals of the median, IQM,
+        mean and optimality gap over runs and tasks
+    """
+    library, metrics = _rliable()
+
+    def aggregates(scores: np.ndarray) -> np.ndarray:
+        return np.array([metrics.aggregate_median(scores), metrics.aggregate_iqm(scores),
+                         metrics.aggregate_mean(scores), metrics.aggregate_optimality_gap(scores)])
+
+    return _seeded(library.get_interval_estimates, score_dict, aggregates, reps=BOOTSTRAP_REPS,
+                                          confidence_interval_size=CONFIDENCE, random_state=_random_state())
+
+
+def performance_profiles(score_dict: dict[str, np.ndarray], taus: np.ndarray) -> tuple[dict, dict]:
+    """:return: rliable's score-distribution profiles (fraction of runs above each tau) and their 95% intervals"""
+    library, _ = _rliable()
+    return _seeded(library.create_performance_profile, score_dict, taus, reps=BOOTSTRAP_REPS,
+                    confidence_interval_size=CONFIDENCE)
+
+
+AGGREGATE_NAMES = ["Median", "IQM", "Mean", "Optimality Gap"]
