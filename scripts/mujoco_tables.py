@@ -1,21 +1,38 @@
 """
-The MuJoCo section's comparison tables in docs/benchmarks.md, from the finished runs of
-``docs/benchmarks/mujoco`` (read with ``sb3-pg benchmark``'s own helpers)::
+The MuJoCo section's comparison tables and cross-env plots in docs/benchmarks.md, from the run
+records of ``docs/benchmarks/mujoco`` (read with ``sb3-pg benchmark``'s own helpers)::
 
     python scripts/mujoco_tables.py
 
 Prints four markdown tables: ours against sb3-contrib and the wider start against our default
-entry, on the seeds both have (final AverageReturn and evaluation, differences in combined
-standard errors), the mean AverageReturn along the way, and the update diagnostics over two
-stretches of training.
+entry, on the seeds both have (final AverageReturn and evaluation: IQM with its 95% CI, the
+probability of improvement with its CI and the verdict of :mod:`sb3_pg.zoo.statistics`), the
+mean AverageReturn along the way, and the update diagnostics over two stretches of training.
+
+Writes ``mujoco/aggregates.png`` and ``mujoco/profiles.png``: rliable's aggregate intervals
+(median, IQM, mean, optimality gap) and performance profiles over the four envs, of ours and
+sb3-contrib's TRPO, each final evaluation normalised per env as (score - random) / (reference -
+random): 0 is a random policy's return (uniform random actions, 100 episodes, measured once and
+kept in ``mujoco/random_scores.json``), 1 sb3-contrib's published TRPO score (its docs' table:
+rl-zoo's tuned settings, older env versions).
 """
 
-import math
+import json
 from pathlib import Path
 
 import numpy as np
 
 from sb3_pg.zoo.benchmark import collect, parse_spec, series
+from sb3_pg.zoo.statistics import (
+    AGGREGATE_NAMES,
+    aggregate_estimates,
+    format_interval,
+    interval_estimates,
+    normalized,
+    performance_profiles,
+    probability_of_improvement,
+    verdict,
+)
 
 OUT = Path(__file__).resolve().parent.parent / "docs" / "benchmarks" / "mujoco"
 ENVS = ["HalfCheetah-v5", "Hopper-v5", "Walker2d-v5", "Ant-v5"]
@@ -26,15 +43,14 @@ NAMES = {OURS: "ours TRPO", CONTRIB: "sb3-contrib TRPO", WIDER: "ours TRPO, log_
 STEPS = range(100_000, 1_000_001, 100_000)
 STRETCHES = [(100_000, 300_000), (600_000, 1_010_000)]
 SEEDS = [0, 1, 2, 3, 4]
+#: sb3-contrib's published TRPO scores (its docs' results table), the normalisation's 1
+REFERENCE = {"HalfCheetah-v5": 1803.0, "Hopper-v5": 3372.0, "Walker2d-v5": 4502.0, "Ant-v5": 3554.0}
+RANDOM_EPISODES = 100
 
 
 def runs(template: str, env: str) -> dict[int, dict]:
     found = collect(OUT, [parse_spec(template.format(env))], SEEDS)
     return {r["seed"]: r for r in found.get((template.format(env), env), [])}
-
-
-def mean_se(values: list[float]) -> tuple[float, float]:
-    return float(np.mean(values)), float(np.std(values, ddof=1) / math.sqrt(len(values)))
 
 
 def final_return(run: dict) -> float:
@@ -46,23 +62,83 @@ def evaluation(run: dict) -> float:
 
 
 def comparison(first: str, second: str, envs: list[str]) -> None:
-    """``first`` against ``second`` on the seeds both have"""
+    """``first`` against ``second`` on the seeds both have: IQMs with their CIs, P(first > second), verdicts"""
     a_name, b_name = NAMES[first], NAMES[second]
-    print(f"| env | {a_name} | {b_name} | difference (combined s.e.) | seeds {a_name} ahead"
-          f" | {a_name}, evaluation | {b_name}, evaluation | difference (combined s.e.) |")
-    print("|---|---|---|---|---|---|---|---|")
+    print(f"| env | measure | {a_name}: IQM [95% CI] | {b_name}: IQM [95% CI] | P({a_name} > {b_name}) [95% CI] | verdict |")
+    print("|---|---|---|---|---|---|")
     for env in envs:
         ours, theirs = runs(first, env), runs(second, env)
         seeds = sorted(set(ours) & set(theirs))
-        cells = []
-        for measure in (final_return, evaluation):
+        for name, measure in (("final AverageReturn", final_return), ("evaluation", evaluation)):
             a, b = [measure(ours[s]) for s in seeds], [measure(theirs[s]) for s in seeds]
-            (ma, sa), (mb, sb) = mean_se(a), mean_se(b)
-            combined = abs(ma - mb) / math.hypot(sa, sb)
-            cells += [f"{ma:.0f} +- {sa:.0f}", f"{mb:.0f} +- {sb:.0f}", f"{ma - mb:+.0f} ({combined:.2f})"]
-            if measure is final_return:
-                cells.append(f"{sum(x > y for x, y in zip(a, b, strict=True))}/{len(seeds)}")
-        print(f"| {env} | " + " | ".join(cells) + " |")
+            cells = []
+            for values in (a, b):
+                estimate = interval_estimates(values)
+                cells.append(format_interval(estimate["iqm"], estimate["iqm_low"], estimate["iqm_high"], 0))
+            p, low, high = probability_of_improvement(a, b)
+            cells += [format_interval(p, low, high, 2), verdict(low, high, len(seeds))]
+            print(f"| {env} ({len(seeds)} seeds) | {name} | " + " | ".join(cells) + " |")
+
+
+def random_scores() -> dict[str, float]:
+    """:return: per env, the mean return of uniform random actions over 100 episodes (measured once, then read)"""
+    path = OUT / "random_scores.json"
+    scores = json.loads(path.read_text()) if path.exists() else {}
+    if set(ENVS) - set(scores):
+        import gymnasium as gym
+
+        for env_id in ENVS:
+            if env_id in scores:
+                continue
+            env = gym.make(env_id)
+            env.action_space.seed(0)
+            returns = []
+            for episode in range(RANDOM_EPISODES):
+                env.reset(seed=episode)
+                total, done = 0.0, False
+                while not done:
+                    _, reward, terminated, truncated, _ = env.step(env.action_space.sample())
+                    total, done = total + float(reward), terminated or truncated
+                returns.append(total)
+            scores[env_id] = float(np.mean(returns))
+        path.write_text(json.dumps(scores, indent=1, sort_keys=True) + "\n")
+    return scores
+
+
+def aggregates() -> None:
+    """rliable's aggregate intervals and performance profiles over the four envs, normalised evaluations"""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from rliable import plot_utils
+
+    from sb3_pg.zoo.benchmark_plots import save_png
+
+    low = np.array([random_scores()[env] for env in ENVS])
+    high = np.array([REFERENCE[env] for env in ENVS])
+    scores = {}
+    for template in (OURS, CONTRIB):
+        per_env = [[evaluation(runs(template, env)[seed]) for seed in SEEDS] for env in ENVS]
+        scores[NAMES[template]] = normalized(np.array(per_env).T, low, high)  # runs x envs
+    points, intervals = aggregate_estimates(scores)
+    print("| configuration | " + " | ".join(f"{name} [95% CI]" for name in AGGREGATE_NAMES) + " |")
+    print("|---|" + "---|" * len(AGGREGATE_NAMES))
+    for name in scores:
+        print(f"| {name} | " + " | ".join(format_interval(points[name][i], intervals[name][0][i], intervals[name][1][i], 2)
+                                         for i in range(len(AGGREGATE_NAMES))) + " |")
+    fig, _ = plot_utils.plot_interval_estimates(points, intervals, metric_names=AGGREGATE_NAMES, algorithms=list(scores),
+                                                xlabel="normalised evaluation (0: random, 1: sb3-contrib's published TRPO)",
+                                                xlabel_y_coordinate=-0.9, row_height=0.6)
+    print("wrote", save_png(plt, fig, OUT / "aggregates.png", laid_out=True))
+    taus = np.linspace(0.0, 3.5, 141)
+    profiles, profile_intervals = performance_profiles(scores, taus)
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    plot_utils.plot_performance_profiles(profiles, taus, performance_profile_cis=profile_intervals, ax=ax,
+                                         xlabel="normalised evaluation score (tau)",
+                                         ylabel="fraction of runs with score > tau")
+    ax.legend([plt.Line2D([0], [0], color=line.get_color()) for line in ax.get_lines()[:len(scores)]], list(scores))
+    print("wrote", save_png(plt, fig, OUT / "profiles.png"))
 
 
 def value_at(run: dict, key: str, step: int) -> float:
@@ -117,3 +193,5 @@ if __name__ == "__main__":
     along_the_way()
     print()
     diagnostics()
+    print()
+    aggregates()

@@ -371,7 +371,7 @@ def test_plot_keeps_each_configurations_colour_in_every_panel(tmp_path, monkeypa
         plt.close(fig)
         return path
 
-    monkeypatch.setattr(benchmark_plots, "_save", record)
+    monkeypatch.setattr(benchmark_plots, "save_png", record)
     benchmark_plots.plot(tmp_path, {("a", "CartPole-v1"): [without_kl], ("b", "CartPole-v1"): [with_kl]}, "timesteps", False)
     returns = "CartPole-v1: AverageReturn"
     assert colours[(returns, "a")] != colours[(returns, "b")]

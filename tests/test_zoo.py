@@ -205,8 +205,12 @@ def test_default_entries_are_rl_zoos_tuned_sb3_contrib_entries_translated():
         assert ours[env_id]["n_timesteps"] <= 1e6, env_id  # no default entry is a multi-hour run
 
 
-#: Tianshou's examples/mujoco/mujoco_{trpo,npg}.py defaults (its published MuJoCo settings)
-TIANSHOU_MUJOCO_ENVS = ("HalfCheetah-v5", "Hopper-v5", "Walker2d-v5", "Ant-v5")
+#: Tianshou's examples/mujoco/mujoco_{trpo,npg}.py defaults (its published MuJoCo settings), on the
+#: tasks of its MuJoCo table with Tianshou's settings as their entries (Swimmer's is rl-zoo's tuned one)
+TIANSHOU_MUJOCO_ENVS = ("HalfCheetah-v5", "Hopper-v5", "Walker2d-v5", "Ant-v5", "Reacher-v5", "InvertedPendulum-v5",
+                        "InvertedDoublePendulum-v5", "Humanoid-v5")
+#: Every task of Tianshou's MuJoCo table, on v5
+TIANSHOU_MUJOCO_TABLE = (*TIANSHOU_MUJOCO_ENVS, "Swimmer-v5")
 TIANSHOU = dict(num_train_envs=16, collection_step_num_env_steps=1024, gamma=0.99, gae_lambda=0.95, lr=1e-3,
                 optim_critic_iters=20, max_kl=0.01, backtrack_coeff=0.8, max_backtracks=10, damping=0.1,
                 cg_steps=10, trust_region_size=0.1, sigma_init=-0.5)
@@ -241,6 +245,32 @@ def test_mujoco_default_entries_are_tianshous_settings_translated(algo):
 
     for env_id in TIANSHOU_MUJOCO_ENVS:
         assert schedules_parsed(ours[env_id]) == expected, env_id
+
+
+@pytest.mark.parametrize("algo", ["sb3pg_trpo", "sb3pg_npg", "sb3pg_vpg"])
+def test_no_task_of_tianshous_mujoco_table_falls_to_the_default_entry(algo):
+    import gymnasium as gym
+
+    ours = yaml.load((hyperparams_dir() / f"{algo}.yml").read_text(), Loader=yaml.UnsafeLoader)
+    for env_id in TIANSHOU_MUJOCO_TABLE:
+        gym.spec(env_id)  # a real env id
+        assert env_id in ours and ours[env_id] != ours["default"], env_id
+        assert ours[env_id]["normalize"] is True and ours[env_id]["n_envs"] > 1, env_id
+
+
+def test_an_env_without_an_entry_says_so_in_one_line(tmp_path):
+    config = tmp_path / "only_default.yml"
+    config.write_text("default:\n  n_timesteps: 64\n  policy: 'MlpPolicy'\n")
+    trained = sb3_pg("train", "--algo", "sb3pg_trpo", "--env", "Pendulum-v1", "-conf", str(config), "-n", "64",
+                     "-params", "n_steps:32", "-f", str(tmp_path / "logs"), cwd=tmp_path)
+    assert trained.returncode == 0, trained.stderr[-2000:]
+    warned = [line for line in trained.stderr.splitlines() if "no entry for Pendulum-v1" in line]
+    assert warned == [f"warning: {config} has no entry for Pendulum-v1: its 'default' one is used (the class defaults, "
+                      "one env, no VecNormalize, unless it says otherwise)"]
+    # An env with an entry: no such line
+    with_entry = sb3_pg("train", "--algo", "sb3pg_trpo", "--env", "CartPole-v1", "-n", "64", "-params", "n_steps:32",
+                        "-f", str(tmp_path / "logs"), cwd=tmp_path)
+    assert with_entry.returncode == 0 and "has no entry" not in with_entry.stderr
 
 
 def run_main(capsys, *args):

@@ -45,6 +45,7 @@ import numpy as np
 from sb3_pg.zoo import run_records
 from sb3_pg.zoo.checkpoints import POINTER as CHECKPOINT_POINTER
 from sb3_pg.zoo.config import EXPERIMENTS, UsageError
+from sb3_pg.zoo.tianshou_peer import PEER_ALGOS
 
 # Solved thresholds: mean return over 100 consecutive episodes (the thesis's; else the env
 # spec's reward_threshold; else none)
@@ -101,6 +102,11 @@ def parse_spec(text: str) -> Spec:
     if head in EXPERIMENTS:
         exp = EXPERIMENTS[head]
         algo, env, args = exp.algo, exp.env, ["--experiment", head]
+    elif head.split(":", 1)[0] in PEER_ALGOS:
+        algo, env = head.split(":", 1)
+        if config or overrides:
+            raise UsageError(f"{text!r}: a Tianshou peer runs its example's settings (no @CONFIG, no +key=value)")
+        return Spec(text, algo, env, ("--algo", algo, "--env", env))
     elif ":" in head:
         algo, env = head.split(":", 1)
         args = ["--algo", algo, "--env", env]
@@ -141,12 +147,16 @@ def run_one(out: Path, spec: Spec, seed: int, n_timesteps: int | None, checkpoin
     if folder.exists() and not resumable:  # unfinished, nothing to resume: start again
         shutil.rmtree(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    command = [sys.executable, "-m", "sb3_pg", "train", *spec.train_args, "--seed", str(seed), "-f", str(folder / "zoo"),
-               "--eval-freq", "-1", "--num-threads", "1", "--progress-csv", "--verbose", "0"]
+    if spec.algo in PEER_ALGOS:  # Tianshou's, with its example's settings; no checkpoints
+        command = [sys.executable, "-m", "sb3_pg.zoo.tianshou_peer", *spec.train_args, "--seed", str(seed),
+                   "-f", str(folder / "zoo")]
+    else:
+        command = [sys.executable, "-m", "sb3_pg", "train", *spec.train_args, "--seed", str(seed), "-f", str(folder / "zoo"),
+                   "--eval-freq", "-1", "--num-threads", "1", "--progress-csv", "--verbose", "0"]
+        if checkpoint_freq > 0:
+            command += ["--checkpoint-freq", str(checkpoint_freq)]
     if n_timesteps is not None:
         command += ["-n", str(n_timesteps)]
-    if checkpoint_freq > 0:
-        command += ["--checkpoint-freq", str(checkpoint_freq)]
     # Each attempt's start and wall time; one that was killed ran until the last file it wrote
     attempts_path = folder / "attempts.json"
     attempts = json.loads(attempts_path.read_text()) if attempts_path.exists() else []
@@ -180,6 +190,7 @@ def run_one(out: Path, spec: Spec, seed: int, n_timesteps: int | None, checkpoin
     return result
 
 
+DEFAULT_SEEDS = [0, 1, 2, 3, 4]
 #: Seed offset of the evaluation env, so that it never replays a training env's episodes
 EVALUATION_SEED_OFFSET = 10_000
 
@@ -199,6 +210,12 @@ def evaluate_run(out: Path, spec: Spec, seed: int, n_episodes: int) -> dict:
         return json.loads(path.read_text())
     if not (folder / "result.json").exists():
         return {}
+    if spec.algo in PEER_ALGOS:
+        from sb3_pg.zoo.tianshou_peer import evaluate, run_folder as peer_folder
+
+        episode_returns, episode_lengths = evaluate(peer_folder(folder / "zoo", spec.algo, spec.env), n_episodes,
+                                                    EVALUATION_SEED_OFFSET + seed)
+        return _write_evaluation(path, n_episodes, episode_returns, episode_lengths)
     import yaml
     from rl_zoo3.utils import ALGOS
     from stable_baselines3.common.env_util import make_vec_env
@@ -222,6 +239,10 @@ def evaluate_run(out: Path, spec: Spec, seed: int, n_episodes: int) -> dict:
     episode_returns, episode_lengths = evaluate_policy(model, env, n_eval_episodes=n_episodes, deterministic=True,
                                                        return_episode_rewards=True)
     env.close()
+    return _write_evaluation(path, n_episodes, episode_returns, episode_lengths)
+
+
+def _write_evaluation(path: Path, n_episodes: int, episode_returns: Any, episode_lengths: Any) -> dict:
     returns, lengths = np.asarray(episode_returns, dtype=float), np.asarray(episode_lengths, dtype=int)
     evaluation = dict(episodes=n_episodes, deterministic=True, mean_return=float(np.mean(returns)),
                       std_return=float(np.std(returns)), returns=returns.tolist(), lengths=lengths.tolist())
@@ -247,7 +268,19 @@ def record_run(out: Path, spec: Spec, seed: int, keep_runs: bool = False) -> boo
                                evaluation, read_progress(progress_path(folder)))
     if not keep_runs:
         shutil.rmtree(folder)
+        for parent in (folder.parent, folder.parent.parent):  # <env>/, <label>/ once empty
+            if not any(parent.iterdir()):
+                parent.rmdir()
     return True
+
+
+def record_working_folders(out: Path, keep_runs: bool = False) -> None:
+    """:func:`record_run` for every finished working folder under ``out/runs`` (a spec rebuilt from its result)"""
+    for result_path in sorted(out.glob("runs/*/*/seed*/result.json")):
+        result = json.loads(result_path.read_text())
+        spec = Spec(result["label"], result["algo"], result["env"], ())
+        if run_folder(out, spec, result["seed"]) == result_path.parent:
+            record_run(out, spec, result["seed"], keep_runs)
 
 
 def complete_run(out: Path, spec: Spec, seed: int, eval_episodes: int, keep_runs: bool) -> None:
@@ -303,6 +336,16 @@ def collect(out: Path, specs: list[Spec], seeds: list[int]) -> dict[tuple[str, s
                 if evaluation_path.exists():
                     result["evaluation"] = json.loads(evaluation_path.read_text())
                 runs.setdefault((spec.label, spec.env), []).append(result)
+    return runs
+
+
+def collect_all(out: Path, seeds: list[int] | None) -> dict[tuple[str, str], list[dict]]:
+    """:return: every recorded run under ``out`` per (label, env) (of ``seeds`` only, if given), as :func:`collect`"""
+    runs: dict[tuple[str, str], list[dict]] = {}
+    for content in run_records.all_records(out):
+        for seed in sorted(content["seeds"], key=int):
+            if seeds is None or int(seed) in seeds:
+                runs.setdefault((content["label"], content["env"]), []).append(run_records.as_run(content["seeds"][seed]))
     return runs
 
 
@@ -430,10 +473,11 @@ def _checked_specs(args: argparse.Namespace) -> list[Spec]:
         for algo in args.algos:
             config = args.conf_dir / f"{algo}.yml" if args.conf_dir is not None else None
             texts.append(f"{algo}:{env_id}" + (f"@{config}" if config is not None and config.is_file() else ""))
-    if not texts:
+    if not texts and not args.summarize_only:
         raise UsageError("nothing to run: give --runs, or --algos with --envs")
     specs = [parse_spec(text) for text in texts]
-    labels = {spec.label for spec in specs}
+    # --summarize-only alone: every recorded run
+    labels = {spec.label for spec in specs} or {content["label"] for content in run_records.all_records(args.out)}
     for pair in args.compare:
         for label in pair:
             if label not in labels:
@@ -473,7 +517,8 @@ def main(argv: list[str]) -> None:
     parser.add_argument("--envs", nargs="+", default=[])
     parser.add_argument("--conf-dir", type=Path, default=None,
                         help="with --algos: read ALGO.yml from this folder where it exists (else rl-zoo's default)")
-    parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2, 3, 4])
+    parser.add_argument("--seeds", nargs="+", type=int, default=None,
+                        help="default: 0 1 2 3 4 (with --summarize-only alone: every recorded seed)")
     parser.add_argument("-n", "--n-timesteps", type=int, default=None, help="budget per run (default: the config's)")
     parser.add_argument("--n-jobs", type=int, default=1, help="runs in parallel (one torch thread each)")
     parser.add_argument("--out", type=Path, required=True)
@@ -495,6 +540,11 @@ def main(argv: list[str]) -> None:
     args = parser.parse_args(argv)
     specs = _checked_specs(args)
     args.out.mkdir(parents=True, exist_ok=True)
+    if not specs:  # --summarize-only alone
+        record_working_folders(args.out, args.keep_runs)
+        _report(args, collect_all(args.out, args.seeds))
+        return
+    args.seeds = args.seeds if args.seeds is not None else DEFAULT_SEEDS
     jobs = [(spec, seed) for seed in args.seeds for spec in specs]
     if not args.summarize_only:
         _train(args, [(spec, seed) for spec, seed in jobs
@@ -507,7 +557,11 @@ def main(argv: list[str]) -> None:
                    and record["evaluation"] is None]
     if unevaluated:
         print(f"no evaluation (recorded without one, its model removed): {', '.join(unevaluated)}", flush=True)
-    runs = collect(args.out, specs, args.seeds)
+    _report(args, collect(args.out, specs, args.seeds))
+
+
+def _report(args: argparse.Namespace, runs: dict[tuple[str, str], list[dict]]) -> None:
+    """The summary, its comparisons and the plots of ``runs``"""
     if not runs:
         raise UsageError(f"no finished runs under {args.out}")
     summarize(args.out, runs, [tuple(pair) for pair in args.compare])

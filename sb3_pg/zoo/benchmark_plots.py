@@ -66,7 +66,7 @@ def plot(out: Path, runs: dict[tuple[str, str], list[dict]], x_axis: str, per_se
             ax.set_title(key.split("/")[1] if key != "rollout/ep_rew_mean" else f"{env}: AverageReturn", fontsize=9)
             ax.set_xlabel(x_axis)
         axes[0][0].legend(fontsize=7)
-        written.append(_save(plt, fig, out / f"{env}_{x_axis}.png"))
+        written.append(save_png(plt, fig, out / f"{env}_{x_axis}.png"))
         if per_seed:
             fig, axes = plt.subplots(1, len(labelled), figsize=(4.2 * len(labelled), 3.4), squeeze=False, sharey=True)
             for ax, (label, results) in zip(axes[0], labelled, strict=True):
@@ -77,12 +77,26 @@ def plot(out: Path, runs: dict[tuple[str, str], list[dict]], x_axis: str, per_se
                 ax.set_xlabel(x_axis)
             axes[0][0].set_ylabel("AverageReturn")
             axes[0][0].legend(fontsize=6)
-            written.append(_save(plt, fig, out / f"{env}_{x_axis}_per_seed.png"))
+            written.append(save_png(plt, fig, out / f"{env}_{x_axis}_per_seed.png"))
     return written
 
 
-def _save(plt, fig, path: Path) -> Path:
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
+def save_png(plt, fig, path: Path, laid_out: bool = False) -> Path:
+    """
+    Save and close ``fig`` as a 256-colour PNG at ``path``; :return: the path
+
+    :param laid_out: the figure has its own layout (rliable's): cropped to what it draws instead
+    """
+    import io
+
+    from PIL import Image
+
+    if not laid_out:
+        fig.tight_layout()
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=110, bbox_inches="tight" if laid_out else None)
     plt.close(fig)
+    # A 256-colour palette: a third of the bytes of matplotlib's RGBA for the same lines and bands
+    # (the benchmark folders are committed); Pillow's median cut is deterministic
+    Image.open(buffer).convert("RGB").quantize(256).save(path, optimize=True)
     return path

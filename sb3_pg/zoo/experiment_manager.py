@@ -1,6 +1,7 @@
 """rl_zoo3's ExperimentManager, with our default YAMLs and bad input turned into a clean UsageError."""
 
 import shutil
+import sys
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -135,7 +136,20 @@ class SB3PGExperimentManager(ExperimentManager):
             hyperparams["critic_learning_rate"] = as_learning_rate["learning_rate"]
         return hyperparams
 
+    def _warn_if_default_entry(self) -> None:
+        # rl_zoo3 says "Using 'default' hyperparameters" on stdout among its other output; a user running an
+        # env we have no entry for should see that it trains with the class defaults
+        if not str(self.config).endswith((".yml", ".yaml")) or self._is_atari:
+            return
+        import yaml
+
+        entries = yaml.safe_load(Path(self.config).read_text()) or {}
+        if self.env_name.gym_id not in entries and "default" in entries:
+            print(f"warning: {self.config} has no entry for {self.env_name.gym_id}: its 'default' one is used (the class "
+                  "defaults, one env, no VecNormalize, unless it says otherwise)", file=sys.stderr, flush=True)
+
     def read_hyperparameters(self) -> tuple[dict[str, Any], dict[str, Any]]:
+        self._warn_if_default_entry()
         try:
             hyperparams, saved_hyperparams = super().read_hyperparameters()
         except ValueError as error:

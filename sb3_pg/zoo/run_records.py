@@ -17,10 +17,13 @@ of the same numbers as text). The values are those of the run's ``progress.csv``
 record is the one made from the working folder, bit for bit; the same runs give the same bytes.
 """
 
+import contextlib
+import fcntl
 import gzip
 import json
 import os
 import threading
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -34,13 +37,15 @@ KEPT_COLUMNS = (
     "train/entropy", "train/explained_variance", "train/kl_divergence", "train/kl_divergence_loss",
     "train/improvement_ratio", "train/std", "train/line_search_success", "train/is_line_search_success",
 )
-#: One writer at a time per process (the benchmark's runs finish in threads of one driver)
+SUFFIX = ".runs.gz"
+#: One writer at a time per process (the benchmark's runs finish in threads of one driver), and per
+#: configuration folder across processes
 _LOCK = threading.Lock()
 
 
 def record_path(out: Path, folder: str, env: str) -> Path:
     """:return: where the records of configuration folder ``folder`` on ``env`` live"""
-    return out / "data" / folder / f"{env}.runs.gz"
+    return out / "data" / folder / f"{env}{SUFFIX}"
 
 
 def _shuffled(values: np.ndarray) -> bytes:
@@ -84,7 +89,6 @@ def _write(path: Path, content: dict[str, Any]) -> None:
                                  "columns": [[name, len(record["progress"][name])] for name in columns]}
         body += [_shuffled(record["progress"][name]) for name in columns]
     data = json.dumps(header, sort_keys=True, separators=(",", ":")).encode() + b"\n" + b"".join(body)
-    path.parent.mkdir(parents=True, exist_ok=True)
     partial = path.with_name(path.name + ".partial")
     partial.write_bytes(gzip.compress(data, compresslevel=9, mtime=0))
     os.replace(partial, path)
@@ -99,10 +103,28 @@ def add_record(out: Path, folder: str, label: str, algo: str, env: str, seed: in
                evaluation: dict[str, Any] | None, progress: dict[str, np.ndarray]) -> None:
     """Write (or replace) seed ``seed``'s record in its configuration's file."""
     path = record_path(out, folder, env)
-    with _LOCK:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with _LOCK, _locked(path.parent):
         content = read_records(path) or {"label": label, "algo": algo, "env": env, "seeds": {}}
         content["seeds"][str(seed)] = {"result": result, "evaluation": evaluation, "progress": compact_progress(progress)}
         _write(path, content)
+
+
+@contextlib.contextmanager
+def _locked(folder: Path) -> Iterator[None]:
+    # Across processes too (two benchmark commands on one --out): an flock on the folder itself,
+    # so that no lock file joins the records
+    descriptor = os.open(folder, os.O_RDONLY)
+    try:
+        fcntl.flock(descriptor, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(descriptor)
+
+
+def all_records(out: Path) -> list[dict[str, Any]]:
+    """:return: the content of every record file under ``out/data``, in path order"""
+    return [read_records(path) for path in sorted((out / "data").glob(f"*/*{SUFFIX}"))]
 
 
 def find_record(out: Path, folder: str, env: str, seed: int) -> dict[str, Any] | None:
@@ -111,8 +133,10 @@ def find_record(out: Path, folder: str, env: str, seed: int) -> dict[str, Any] |
 
 
 def as_run(record: dict[str, Any]) -> dict[str, Any]:
-    """:return: a record as the benchmark's summaries and plots take a run: its result, with its
-        progress columns as arrays under ``progress`` and its evaluation under ``evaluation`` (if any)"""
+    """
+    :return: a record as the benchmark's summaries and plots take a run: its result, with its
+        progress columns as arrays under ``progress`` and its evaluation under ``evaluation`` (if any)
+    """
     run = dict(record["result"])
     run["progress"] = dict(record["progress"])
     if record.get("evaluation") is not None:

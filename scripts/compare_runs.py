@@ -1,0 +1,53 @@
+"""
+Two configurations from (possibly) different benchmark folders, compared as ``--compare`` does
+within one: each one's IQM with its 95% CI, P(first > second) with its CI and the verdict
+(:mod:`sb3_pg.zoo.statistics`), on the final AverageReturn (and the evaluation, where both have
+one)::
+
+    python scripts/compare_runs.py docs/benchmarks/fig3.2_cartpole fig3.2-npg-cartpole+gae_lambda=0.96 \\
+        docs/benchmarks/fig2.4_cartpole alg2-cartpole+gamma=0.99+gae_lambda=0.96
+
+Prints one markdown row per measure.
+"""
+
+import argparse
+import math
+from pathlib import Path
+
+from sb3_pg.zoo.benchmark import collect_all, series
+from sb3_pg.zoo.statistics import format_interval, interval_estimates, probability_of_improvement, verdict
+
+
+def runs_of(out: Path, label: str) -> list[dict]:
+    found = [runs for (run_label, _), runs in collect_all(out, None).items() if run_label == label]
+    if not found:
+        raise SystemExit(f"no records of {label!r} under {out}")
+    return found[0]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("first_folder", type=Path)
+    parser.add_argument("first")
+    parser.add_argument("second_folder", type=Path)
+    parser.add_argument("second")
+    args = parser.parse_args()
+    first, second = runs_of(args.first_folder, args.first), runs_of(args.second_folder, args.second)
+    measures = {"final AverageReturn": lambda r: float(series(r["progress"], "rollout/ep_rew_mean")[-1]),
+                "evaluation": lambda r: r["evaluation"]["mean_return"] if "evaluation" in r else math.nan}
+    for name, measure in measures.items():
+        a, b = [measure(r) for r in first], [measure(r) for r in second]
+        if all(math.isnan(v) for v in a + b):
+            continue
+        cells = []
+        for values in (a, b):
+            estimate = interval_estimates(values)
+            cells.append(format_interval(estimate["iqm"], estimate["iqm_low"], estimate["iqm_high"]))
+        p, low, high = probability_of_improvement(a, b)
+        runs_each = min(sum(not math.isnan(v) for v in a), sum(not math.isnan(v) for v in b))
+        print(f"| {args.first} | {args.second} | {name} | {len(a)} / {len(b)} | " + " | ".join(cells)
+              + f" | {format_interval(p, low, high, 2)} | {verdict(low, high, runs_each)} |")
+
+
+if __name__ == "__main__":
+    main()
