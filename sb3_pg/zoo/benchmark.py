@@ -211,11 +211,12 @@ def evaluate_run(out: Path, spec: Spec, seed: int, n_episodes: int) -> dict:
     if not (folder / "result.json").exists():
         return {}
     if spec.algo in PEER_ALGOS:
-        from sb3_pg.zoo.tianshou_peer import evaluate, run_folder as peer_folder
+        from sb3_pg.zoo.tianshou_peer import evaluate
+        from sb3_pg.zoo.tianshou_peer import run_folder as peer_folder
 
-        episode_returns, episode_lengths = evaluate(peer_folder(folder / "zoo", spec.algo, spec.env), n_episodes,
-                                                    EVALUATION_SEED_OFFSET + seed)
-        return _write_evaluation(path, n_episodes, episode_returns, episode_lengths)
+        peer_returns, peer_lengths = evaluate(peer_folder(folder / "zoo", spec.algo, spec.env), n_episodes,
+                                              EVALUATION_SEED_OFFSET + seed)
+        return _write_evaluation(path, n_episodes, peer_returns, peer_lengths)
     import yaml
     from rl_zoo3.utils import ALGOS
     from stable_baselines3.common.env_util import make_vec_env

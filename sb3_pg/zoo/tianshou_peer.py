@@ -80,7 +80,7 @@ def build(algo: str, env_id: str, total_timesteps: int) -> tuple[Any, Any]:
 
     settings = SETTINGS[algo]
     env = gym.make(env_id)
-    observation_shape, action_shape = env.observation_space.shape, env.action_space.shape
+    observation_shape, action_shape = tuple(env.observation_space.shape or ()), tuple(env.action_space.shape or ())
     actor = ContinuousActorProbabilistic(
         preprocess_net=Net(state_shape=observation_shape, hidden_sizes=HIDDEN, activation=torch.nn.Tanh),
         action_shape=action_shape, unbounded=True)
@@ -111,6 +111,7 @@ def build(algo: str, env_id: str, total_timesteps: int) -> tuple[Any, Any]:
     policy = ProbabilisticActorPolicy(actor=actor, dist_fn=gaussian, action_space=env.action_space, action_scaling=True,
                                       action_bound_method=settings["bound"], deterministic_eval=True)
     common = dict(policy=policy, optim=optim, gamma=GAMMA)
+    algorithm: Any
     if algo == "tianshou_reinforce":
         algorithm = Reinforce(**common, return_standardization=True)
     else:
@@ -146,9 +147,9 @@ def train(algo: str, env_id: str, seed: int, out: Path, total_timesteps: int) ->
     np.random.seed(seed)
     torch.manual_seed(seed)
     algorithm, _ = build(algo, env_id, total_timesteps)
-    train_envs = DummyVectorEnv([lambda: gym.make(env_id) for _ in range(settings["n_envs"])])
-    train_envs.seed(seed)
-    train_envs = VectorEnvNormObs(train_envs)
+    envs = DummyVectorEnv([lambda: gym.make(env_id) for _ in range(settings["n_envs"])])
+    envs.seed(seed)
+    train_envs = VectorEnvNormObs(envs)
     recorder = _ProgressRecorder(folder / "progress.csv", settings["collect_steps"])
 
     class RecordingCollector(Collector[CollectStats]):
@@ -178,10 +179,10 @@ def train(algo: str, env_id: str, seed: int, out: Path, total_timesteps: int) ->
 class _ProgressRecorder:
     """``progress.csv`` rows as our runs write them, one per collect"""
 
-    COLUMNS = ["time/iterations", "time/total_timesteps", "time/time_elapsed", "time/fps", "rollout/ep_rew_mean"]
+    COLUMNS = ("time/iterations", "time/total_timesteps", "time/time_elapsed", "time/fps", "rollout/ep_rew_mean")
 
     def __init__(self, path: Path, collect_steps: int):
-        self.file = open(path, "w", newline="")  # noqa: SIM115 (open for the whole run)
+        self.file = open(path, "w", newline="")
         self.writer = csv.DictWriter(self.file, fieldnames=self.COLUMNS)
         self.writer.writeheader()
         self.returns: collections.deque[float] = collections.deque(maxlen=100)

@@ -1,0 +1,87 @@
+"""Tianshou's TRPO, NPG and REINFORCE as benchmark peers (sb3_pg.zoo.tianshou_peer)."""
+
+import math
+
+import numpy as np
+import pytest
+
+from sb3_pg.zoo.benchmark import main, parse_spec, read_progress, run_folder, series
+from sb3_pg.zoo.config import UsageError
+
+pytest.importorskip("tianshou")
+
+
+def test_a_peer_spec_takes_no_config_or_overrides():
+    spec = parse_spec("tianshou_trpo:Hopper-v5")
+    assert (spec.algo, spec.env) == ("tianshou_trpo", "Hopper-v5")
+    with pytest.raises(UsageError, match="example's settings"):
+        parse_spec("tianshou_trpo:Hopper-v5+gamma=0.9")
+
+
+def test_the_examples_settings_are_built():
+    import torch
+
+    from sb3_pg.zoo.tianshou_peer import build
+
+    trpo, _ = build("tianshou_trpo", "Hopper-v5", 1_000_000)
+    assert (trpo.max_kl, trpo.backtrack_coeff, trpo.max_backtracks, trpo.optim_critic_iters) == (0.01, 0.8, 10, 20)
+    assert trpo.gamma == 0.99 and trpo.gae_lambda == 0.95 and trpo.return_scaling and trpo.advantage_normalization
+    actor = trpo.policy.actor
+    assert torch.all(actor.sigma_param == -0.5)
+    hidden = [m for m in actor.preprocess.modules() if isinstance(m, torch.nn.Linear)]
+    assert [m.out_features for m in hidden] == [64, 64]
+    # The mean's last layer scaled by 0.01 at the start: initial means near 0
+    (mean_layer,) = [m for m in actor.mu.modules() if isinstance(m, torch.nn.Linear)]
+    assert mean_layer.weight.abs().max() < 0.05 and torch.all(mean_layer.bias == 0)
+    npg, _ = build("tianshou_npg", "Hopper-v5", 1_000_000)
+    assert npg.trust_region_size == 0.1 and not hasattr(npg, "max_kl")
+    reinforce, _ = build("tianshou_reinforce", "Hopper-v5", 1_000_000)
+    assert reinforce.discounted_return_computation.return_standardization
+    assert reinforce.policy.action_bound_method == "tanh" and trpo.policy.action_bound_method == "clip"
+
+
+def test_a_peer_run_writes_our_progress_columns_and_is_evaluated(tmp_path):
+    spec_text = "tianshou_trpo:Pendulum-v1"
+    args = ["--runs", spec_text, "--seeds", "0", "-n", "4096", "--eval-episodes", "2", "--out", str(tmp_path), "--keep-runs"]
+    main(args)
+    spec = parse_spec(spec_text)
+    folder = run_folder(tmp_path, spec, 0)
+    (progress_file,) = folder.glob("zoo/tianshou_trpo/Pendulum-v1_1/progress.csv")
+    progress = read_progress(progress_file)
+    assert series(progress, "time/total_timesteps").tolist() == [1024, 2048, 3072, 4096]
+    returns = series(progress, "rollout/ep_rew_mean")
+    # Pendulum's episodes are 200 steps: none of the 16 envs ends one in the first three collects (64 steps each)
+    assert np.isnan(returns[:3]).all() and -2000 < returns[3] < 0
+    from sb3_pg.zoo.run_records import find_record
+
+    record = find_record(tmp_path, spec.folder, spec.env, 0)
+    assert record["result"]["timesteps"] == 4096 and len(record["evaluation"]["returns"]) == 2
+    # The same seed again: the same run (CPU)
+    again = tmp_path / "again"
+    main([*args[:-3], "--out", str(again), "--keep-runs"])
+    (repeated,) = run_folder(again, spec, 0).glob("zoo/*/*/progress.csv")
+    assert series(read_progress(repeated), "rollout/ep_rew_mean")[3] == returns[3]
+    assert not math.isnan(find_record(again, spec.folder, spec.env, 0)["evaluation"]["mean_return"])
+
+
+def test_the_deterministic_evaluation_equals_tianshous_own_test_collector(tmp_path):
+    import gymnasium as gym
+    import torch
+    from tianshou.data import Collector, CollectStats
+    from tianshou.env import DummyVectorEnv, VectorEnvNormObs
+
+    from sb3_pg.zoo.tianshou_peer import build, evaluate, train
+
+    folder = train("tianshou_npg", "Pendulum-v1", 3, tmp_path, 2048)
+    ours, lengths = evaluate(folder, 1, 123)
+    # The oracle: Tianshou's test path (its collector on a normalised env with the run's statistics frozen)
+    algorithm, _ = build("tianshou_npg", "Pendulum-v1", 2048)
+    state = torch.load(folder / "policy.pth", weights_only=False)
+    algorithm.load_state_dict(state["model"])
+    envs = VectorEnvNormObs(DummyVectorEnv([lambda: gym.make("Pendulum-v1")]), update_obs_rms=False)
+    envs.set_obs_rms(state["obs_rms"])
+    collector = Collector[CollectStats](algorithm, envs)
+    collector.reset(gym_reset_kwargs={"seed": 123})
+    stats = collector.collect(n_episode=1)
+    assert lengths == [200]
+    assert ours[0] == pytest.approx(float(stats.returns[0]), rel=1e-5)
