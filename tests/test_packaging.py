@@ -40,3 +40,22 @@ def test_benchmark_ray_without_ray_names_the_extra(tmp_path):
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert result.returncode == 2
     assert result.stderr == 'sb3-pg: error: --ray needs Ray: pip install "sb3-pg[ray]"\n'
+
+
+def test_the_sdist_and_the_wheel_carry_no_benchmark_data(tmp_path):
+    # docs/benchmarks/ (the run records, summaries and PNGs) stays in the repository
+    pytest.importorskip("build")
+    import tarfile
+    import zipfile
+
+    built = subprocess.run([sys.executable, "-m", "build", "--sdist", "--wheel", "--outdir", str(tmp_path), str(ROOT)],
+                           capture_output=True, text=True, timeout=600)
+    assert built.returncode == 0, built.stdout[-2000:] + built.stderr[-2000:]
+    (sdist,) = tmp_path.glob("*.tar.gz")
+    (wheel,) = tmp_path.glob("*.whl")
+    with tarfile.open(sdist) as archive:
+        sdist_names = archive.getnames()
+    wheel_names = zipfile.ZipFile(wheel).namelist()
+    for names in (sdist_names, wheel_names):
+        assert not [n for n in names if "docs/" in n or n.endswith((".runs.gz", ".png", ".csv"))]
+    assert "sb3_pg/zoo/run_records.py" in wheel_names and "sb3_pg/zoo_hyperparams/sb3pg_trpo.yml" in wheel_names
