@@ -377,3 +377,18 @@ def test_plot_keeps_each_configurations_colour_in_every_panel(tmp_path, monkeypa
     assert colours[(returns, "a")] != colours[(returns, "b")]
     assert colours[("kl_divergence", "b")] == colours[(returns, "b")]
     assert ("kl_divergence", "a") not in colours
+
+
+def test_a_committed_folder_is_remade_bit_for_bit_from_its_records(tmp_path):
+    # docs/benchmarks/lunarlander as scripts/summaries.sh makes it, from a copy of its records alone
+    import shutil
+    from pathlib import Path
+
+    committed = Path(__file__).resolve().parent.parent / "docs" / "benchmarks" / "lunarlander"
+    out = tmp_path / "lunarlander"
+    shutil.copytree(committed / "data", out / "data")
+    main(["--summarize-only", "--out", str(out), "--per-seed", "--compare", "table4.3-lunarlander", "table4.2-lunarlander"])
+    made = sorted(p.name for p in out.iterdir() if p.is_file())
+    assert made == sorted(p.name for p in committed.iterdir() if p.is_file())
+    for name in made:
+        assert (out / name).read_bytes() == (committed / name).read_bytes(), name
