@@ -104,6 +104,22 @@ sb3-pg benchmark --out $B/mujoco --summarize-only --seeds 0 1 2 3 4 --x-axis tim
   --runs "${MUJOCO[@]}" "${OTHERS[@]}" "${TUNING[@]}" "${WIDER[@]}"
 # The MuJoCo section's comparison, along-the-way and diagnostics tables
 python scripts/mujoco_tables.py
+# The rest of Tianshou's MuJoCo table (issue 25): ours TRPO (default entries) on the five other tasks,
+# 5 seeds, with checkpoints; Tianshou's TRPO (its example's settings) on the four above, 5 seeds, and on
+# the five, 3 seeds; Tianshou's NPG and REINFORCE against ours, 3 seeds; sb3-contrib on Swimmer (rl-zoo's
+# one tuned entry of the five). Runs land in docs/benchmarks/mujoco as they finish
+SUITE=(Swimmer-v5 Reacher-v5 InvertedPendulum-v5 InvertedDoublePendulum-v5 Humanoid-v5)
+sb3-pg benchmark --out $B/mujoco --n-jobs $JOBS --seeds 0 1 2 3 4 --x-axis timesteps --eval-episodes 10 \
+  --checkpoint-freq 250000 --runs "${SUITE[@]/#/sb3pg_trpo:}"
+sb3-pg benchmark --out $B/mujoco --n-jobs $JOBS --seeds 0 1 2 3 4 --x-axis timesteps --eval-episodes 10 \
+  --runs tianshou_trpo:HalfCheetah-v5 tianshou_trpo:Hopper-v5 tianshou_trpo:Walker2d-v5 tianshou_trpo:Ant-v5
+sb3-pg benchmark --out $B/mujoco --n-jobs $JOBS --seeds 0 1 2 --x-axis timesteps --eval-episodes 10 \
+  --runs "${SUITE[@]/#/tianshou_trpo:}" tianshou_npg:HalfCheetah-v5 tianshou_npg:Hopper-v5 \
+  tianshou_reinforce:HalfCheetah-v5 tianshou_reinforce:Hopper-v5
+sb3-pg benchmark --out $B/mujoco --n-jobs $JOBS --seeds 0 1 2 3 4 --x-axis timesteps --eval-episodes 10 \
+  --runs trpo:Swimmer-v5@$Z/trpo.yml
+# Training FPS, ours against Tianshou's TRPO, in turn in one command (the other runs paused)
+python scripts/fps_vs_tianshou.py Hopper-v5 --steps 102400 --rounds 3 --out $B/fps_vs_tianshou
 
 # Thesis Tables 4.2 and 4.3: TRPO on LunarLanderContinuous, 500 iterations of 10000 steps:
 # Mlp:100-50-25:elu with delta 0.001 (gamma 0.98, lambda 0.99) vs Mlp:32:elu with delta 0.01; 2 seeds

@@ -58,3 +58,9 @@ Walker2d-v5:
 
 Ant-v5:
   <<: *mujoco-default-kl
+
+# rl-zoo's Swimmer-v4 ("Tuned"): the MuJoCo defaults with gamma 0.9999 (issue 25: rl-zoo's one tuned
+# entry among the five tasks added; its Humanoid-v4 entry is not marked tuned)
+Swimmer-v5:
+  <<: *mujoco-default-kl
+  gamma: 0.9999
