@@ -94,3 +94,10 @@ Ant-v5:
   <<: *mujoco
   cg_damping: 0.8
   target_kl: 0.08
+
+# rl-zoo's Swimmer-v4 (the MuJoCo defaults with gamma 0.9999), translated: 2-d action
+Swimmer-v5:
+  <<: *mujoco
+  gamma: 0.9999
+  cg_damping: 0.2
+  target_kl: 0.02
