@@ -44,7 +44,12 @@ def test_benchmark_ray_without_ray_names_the_extra(tmp_path):
 
 def test_the_sdist_and_the_wheel_carry_no_benchmark_data(tmp_path):
     # docs/benchmarks/ (the run records, summaries and PNGs) stays in the repository
-    pytest.importorskip("build")
+    import importlib.metadata
+
+    try:  # the distribution, not an import: setuptools' build/ folder at the root imports as "build"
+        importlib.metadata.version("build")
+    except importlib.metadata.PackageNotFoundError:
+        pytest.skip("needs the build package (the tests extra)")
     import tarfile
     import zipfile
 
