@@ -72,6 +72,12 @@ done
 for env in Swimmer-v5 Reacher-v5 InvertedPendulum-v5 InvertedDoublePendulum-v5 Humanoid-v5; do
   RUNS+=(sb3pg_trpo:$env)
 done
+# Tianshou's TRPO beside ours (issue 25), on every task of its table
+for env in HalfCheetah-v5 Hopper-v5 Walker2d-v5 Ant-v5 Swimmer-v5 Reacher-v5 InvertedPendulum-v5 \
+    InvertedDoublePendulum-v5 Humanoid-v5; do
+  RUNS+=(tianshou_trpo:$env)
+  PAIRS+=(--compare sb3pg_trpo:$env tianshou_trpo:$env)
+done
 $S --out $B/mujoco --x-axis timesteps --eval-episodes 10 --seeds 0 1 2 3 4 --runs "${RUNS[@]}" "${PAIRS[@]}"
 python scripts/mujoco_tables.py
 $S --out $B/batched_rollout --x-axis timesteps \

@@ -392,3 +392,23 @@ def test_a_committed_folder_is_remade_bit_for_bit_from_its_records(tmp_path):
     assert made == sorted(p.name for p in committed.iterdir() if p.is_file())
     for name in made:
         assert (out / name).read_bytes() == (committed / name).read_bytes(), name
+
+
+def test_normalised_aggregates_and_profiles_against_hand_counts():
+    from sb3_pg.zoo.statistics import aggregate_estimates, normalized, performance_profiles
+
+    # Two configurations, 4 runs x 2 tasks, normalised by (random, reference) per task
+    raw = {"a": np.array([[10.0, 200.0], [20.0, 400.0], [30.0, 600.0], [40.0, 800.0]]),
+           "b": np.array([[0.0, 100.0], [10.0, 100.0], [10.0, 300.0], [20.0, 500.0]])}
+    low, high = np.array([0.0, 100.0]), np.array([40.0, 900.0])
+    scores = {name: normalized(values, low, high) for name, values in raw.items()}
+    assert scores["a"][:, 0].tolist() == [0.25, 0.5, 0.75, 1.0] and scores["a"][0, 1] == pytest.approx(0.125)
+    points, intervals = aggregate_estimates(scores)
+    flat = np.sort(scores["a"].ravel())
+    # median, IQM (the middle four of eight), mean, optimality gap (the mean shortfall below 1)
+    expected = [np.median(flat), flat[2:6].mean(), flat.mean(), np.mean(np.maximum(1 - flat, 0))]
+    assert points["a"] == pytest.approx(expected)
+    assert np.all(intervals["a"][0] <= points["a"] + 1e-12) and np.all(points["a"] <= intervals["a"][1] + 1e-12)
+    taus = np.array([0.0, 0.3, 0.6, 1.0])
+    profiles, _ = performance_profiles(scores, taus)
+    assert profiles["b"] == pytest.approx([np.mean(scores["b"] > tau) for tau in taus])
