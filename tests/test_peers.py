@@ -64,7 +64,8 @@ def test_a_peer_run_writes_our_progress_columns_and_is_evaluated(tmp_path):
     assert not math.isnan(find_record(again, spec.folder, spec.env, 0)["evaluation"]["mean_return"])
 
 
-def test_the_deterministic_evaluation_equals_tianshous_own_test_collector(tmp_path):
+@pytest.mark.parametrize("algo", ["tianshou_npg", "tianshou_reinforce"])  # actions clipped, squashed by tanh
+def test_the_deterministic_evaluation_equals_tianshous_own_test_collector(tmp_path, algo):
     import gymnasium as gym
     import torch
     from tianshou.data import Collector, CollectStats
@@ -72,10 +73,10 @@ def test_the_deterministic_evaluation_equals_tianshous_own_test_collector(tmp_pa
 
     from sb3_pg.zoo.tianshou_peer import build, evaluate, train
 
-    folder = train("tianshou_npg", "Pendulum-v1", 3, tmp_path, 2048)
+    folder = train(algo, "Pendulum-v1", 3, tmp_path, 2048)
     ours, lengths = evaluate(folder, 1, 123)
     # The oracle: Tianshou's test path (its collector on a normalised env with the run's statistics frozen)
-    algorithm, _ = build("tianshou_npg", "Pendulum-v1", 2048)
+    algorithm, _ = build(algo, "Pendulum-v1", 2048)
     state = torch.load(folder / "policy.pth", weights_only=False)
     algorithm.load_state_dict(state["model"])
     envs = VectorEnvNormObs(DummyVectorEnv([lambda: gym.make("Pendulum-v1")]), update_obs_rms=False)
