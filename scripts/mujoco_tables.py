@@ -4,10 +4,12 @@ records of ``docs/benchmarks/mujoco`` (read with ``sb3-pg benchmark``'s own help
 
     python scripts/mujoco_tables.py
 
-Prints four markdown tables: ours against sb3-contrib and the wider start against our default
+Prints five markdown tables: ours against sb3-contrib and the wider start against our default
 entry, on the seeds both have (final AverageReturn and evaluation: IQM with its 95% CI, the
 probability of improvement with its CI and the verdict of :mod:`sb3_pg.zoo.statistics`), the
-mean AverageReturn along the way, and the update diagnostics over two stretches of training.
+mean AverageReturn along the way, the update diagnostics over two stretches of training, and
+ours against Tianshou's TRPO on the nine tasks of its table (the final return by the rule, and
+the best point of our mean curve beside Tianshou's published number, its own metric).
 
 Writes ``mujoco/aggregates.png`` and ``mujoco/profiles.png``: rliable's aggregate intervals
 (median, IQM, mean, optimality gap) and performance profiles over the four envs, of ours and
@@ -18,6 +20,7 @@ rl-zoo's tuned settings, older env versions).
 """
 
 import json
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -39,10 +42,16 @@ ENVS = ["HalfCheetah-v5", "Hopper-v5", "Walker2d-v5", "Ant-v5"]
 OURS = "sb3pg_trpo:{}"
 CONTRIB = "trpo:{}@zoo_hyperparams/benchmark/trpo.yml"
 WIDER = "sb3pg_trpo:{}+policy_kwargs=dict(log_std_init=0.0)"
-NAMES = {OURS: "ours TRPO", CONTRIB: "sb3-contrib TRPO", WIDER: "ours TRPO, log_std_init 0"}
+TIANSHOU = "tianshou_trpo:{}"
+NAMES = {OURS: "ours TRPO", CONTRIB: "sb3-contrib TRPO", WIDER: "ours TRPO, log_std_init 0", TIANSHOU: "Tianshou TRPO"}
 STEPS = range(100_000, 1_000_001, 100_000)
 STRETCHES = [(100_000, 300_000), (600_000, 1_010_000)]
 SEEDS = [0, 1, 2, 3, 4]
+#: Tianshou's published TRPO scores (its MuJoCo README: the best point, within 1M steps, of the mean
+#: curve of 10 seeds' test returns; gym -v3 envs), where the stored copies give them
+TIANSHOU_PUBLISHED = {"HalfCheetah-v5": 4471.0, "Hopper-v5": 2046.0, "Walker2d-v5": 3827.0, "Ant-v5": 2867.0}
+SUITE = ["HalfCheetah-v5", "Hopper-v5", "Walker2d-v5", "Ant-v5", "Swimmer-v5", "Reacher-v5", "InvertedPendulum-v5",
+         "InvertedDoublePendulum-v5", "Humanoid-v5"]
 #: sb3-contrib's published TRPO scores (its docs' results table), the normalisation's 1
 REFERENCE = {"HalfCheetah-v5": 1803.0, "Hopper-v5": 3372.0, "Walker2d-v5": 4502.0, "Ant-v5": 3554.0}
 RANDOM_EPISODES = 100
@@ -78,6 +87,43 @@ def comparison(first: str, second: str, envs: list[str]) -> None:
             p, low, high = probability_of_improvement(a, b)
             cells += [format_interval(p, low, high, 2), verdict(low, high, len(seeds))]
             print(f"| {env} ({len(seeds)} seeds) | {name} | " + " | ".join(cells) + " |")
+
+
+def best_point_of_mean_curve(found: list[dict], end: float = 1_000_000, points: int = 200) -> float:
+    """
+    Tianshou's published metric on our curves: the seeds' AverageReturn interpolated onto a grid of
+    timesteps up to ``end``, averaged over the seeds, and the highest point of that mean curve
+    """
+    grid = np.linspace(0, end, points + 1)[1:]
+    curves = []
+    for run in found:
+        x, y = series(run["progress"], "time/total_timesteps"), series(run["progress"], "rollout/ep_rew_mean")
+        ok = ~np.isnan(y)
+        curves.append(np.interp(grid, x[ok], y[ok], left=np.nan))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # grid points before any seed's first episode
+        return float(np.nanmax(np.nanmean(np.array(curves), axis=0)))
+
+
+def suite() -> None:
+    """Ours against Tianshou's TRPO on every task of its table: final returns by the rule, and its published metric"""
+    print("| task | seeds, ours / Tianshou | ours: final IQM [95% CI] | Tianshou: final IQM [95% CI] "
+          "| P(ours > Tianshou) [95% CI] | verdict | ours: best point of the mean curve | Tianshou's published |")
+    print("|---|---|---|---|---|---|---|---|")
+    for env in SUITE:
+        ours, theirs = runs(OURS, env), runs(TIANSHOU, env)
+        if not ours:
+            continue
+        a, b = [final_return(r) for r in ours.values()], [final_return(r) for r in theirs.values()]
+        cells = []
+        for values in (a, b):
+            estimate = interval_estimates(values)
+            cells.append(format_interval(estimate["iqm"], estimate["iqm_low"], estimate["iqm_high"], 0))
+        p, low, high = probability_of_improvement(a, b)
+        published = TIANSHOU_PUBLISHED.get(env)
+        print(f"| {env} | {len(a)} / {len(b)} | " + " | ".join(cells)
+              + f" | {format_interval(p, low, high, 2)} | {verdict(low, high, min(len(a), len(b))) if b else '-'}"
+              + f" | {best_point_of_mean_curve(list(ours.values())):.0f} | {f'{published:.0f}' if published else '-'} |")
 
 
 def random_scores() -> dict[str, float]:
@@ -193,5 +239,7 @@ if __name__ == "__main__":
     along_the_way()
     print()
     diagnostics()
+    print()
+    suite()
     print()
     aggregates()

@@ -412,3 +412,18 @@ def test_normalised_aggregates_and_profiles_against_hand_counts():
     taus = np.array([0.0, 0.3, 0.6, 1.0])
     profiles, _ = performance_profiles(scores, taus)
     assert profiles["b"] == pytest.approx([np.mean(scores["b"] > tau) for tau in taus])
+
+
+def test_best_point_of_the_mean_curve_is_tianshous_metric_on_our_curves():
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parent.parent / "scripts" / "mujoco_tables.py"
+    spec = importlib.util.spec_from_file_location("mujoco_tables", path)
+    tables = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tables)
+    # Two seeds on the same 1000-step grid: one rises then falls, the other rises; their mean peaks at 600 steps
+    up_down = _run("a", "X", 0, [0, 10, 20, 30, 40, 50, 60, 50, 40, 30], steps_per_iteration=100)
+    rising = _run("a", "X", 1, [0, 2, 4, 6, 8, 10, 12, 14, 16, 18], steps_per_iteration=100)
+    mean = (np.array([0, 10, 20, 30, 40, 50, 60, 50, 40, 30]) + np.array([0, 2, 4, 6, 8, 10, 12, 14, 16, 18])) / 2
+    assert tables.best_point_of_mean_curve([up_down, rising], end=1000, points=10) == pytest.approx(mean.max())
