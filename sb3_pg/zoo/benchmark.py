@@ -27,6 +27,7 @@ records at the end (or alone with ``--summarize-only``), with the statistics of
 """
 
 import argparse
+import contextlib
 import csv
 import json
 import math
@@ -270,8 +271,9 @@ def record_run(out: Path, spec: Spec, seed: int, keep_runs: bool = False) -> boo
     if not keep_runs:
         shutil.rmtree(folder)
         for parent in (folder.parent, folder.parent.parent):  # <env>/, <label>/ once empty
-            if not any(parent.iterdir()):
-                parent.rmdir()
+            with contextlib.suppress(OSError):  # another run's folder made there meanwhile: kept
+                if not any(parent.iterdir()):
+                    parent.rmdir()
     return True
 
 
