@@ -14,7 +14,6 @@ a run in flight, a checkpoint to resume) are left as they are.
 """
 
 import argparse
-import json
 import shutil
 import sys
 import tempfile
@@ -23,22 +22,13 @@ from pathlib import Path
 import numpy as np
 
 from sb3_pg.zoo import run_records
-from sb3_pg.zoo.benchmark import progress_path, read_progress
+from sb3_pg.zoo.benchmark import run_from_folder
 from sb3_pg.zoo.benchmark_plots import plot
 
 
 def finished_runs(bench: Path, skip: set[str]) -> list[Path]:
     """:return: the working folders ``runs/<folder>/<env>/seed<k>`` with a ``result.json``"""
     return sorted(path.parent for path in bench.glob("runs/*/*/seed*/result.json") if path.parents[2].name not in skip)
-
-
-def as_run(folder: Path) -> dict:
-    result = json.loads((folder / "result.json").read_text())
-    result["progress"] = read_progress(progress_path(folder))
-    evaluation = folder / "evaluation.json"
-    if evaluation.exists():
-        result["evaluation"] = json.loads(evaluation.read_text())
-    return result
 
 
 def same_run(full: dict, compact: dict) -> bool:
@@ -75,7 +65,7 @@ def compact(bench: Path, skip: set[str], keep: bool) -> bool:
     folders = finished_runs(bench, skip)
     if not folders:
         return True
-    full = [(folder, as_run(folder)) for folder in folders]
+    full = [(folder, run_from_folder(folder)) for folder in folders]
     for folder, run in full:
         config_folder, env, seed = folder.parents[1].name, folder.parent.name, int(folder.name.removeprefix("seed"))
         evaluation = run.get("evaluation")

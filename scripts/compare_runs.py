@@ -15,7 +15,7 @@ import math
 from pathlib import Path
 
 from sb3_pg.zoo.benchmark import collect_all, series
-from sb3_pg.zoo.statistics import format_interval, interval_estimates, probability_of_improvement, verdict
+from sb3_pg.zoo.statistics import comparison, format_interval, iqm_text
 
 
 def runs_of(out: Path, label: str) -> list[dict]:
@@ -39,14 +39,9 @@ def main() -> None:
         a, b = [measure(r) for r in first], [measure(r) for r in second]
         if all(math.isnan(v) for v in a + b):
             continue
-        cells = []
-        for values in (a, b):
-            estimate = interval_estimates(values)
-            cells.append(format_interval(estimate["iqm"], estimate["iqm_low"], estimate["iqm_high"]))
-        p, low, high = probability_of_improvement(a, b)
-        runs_each = min(sum(not math.isnan(v) for v in a), sum(not math.isnan(v) for v in b))
-        print(f"| {args.first} | {args.second} | {name} | {len(a)} / {len(b)} | " + " | ".join(cells)
-              + f" | {format_interval(p, low, high, 2)} | {verdict(low, high, runs_each)} |")
+        c = comparison(a, b)
+        print(f"| {args.first} | {args.second} | {name} | {len(a)} / {len(b)} | {iqm_text(a)} | {iqm_text(b)}"
+              + f" | {format_interval(c['p'], c['low'], c['high'], 2)} | {c['verdict'] or 'too few runs'} |")
 
 
 if __name__ == "__main__":

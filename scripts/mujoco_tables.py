@@ -30,12 +30,11 @@ from sb3_pg.zoo.statistics import (
     AGGREGATE_NAMES,
     aggregate_estimates,
     format_interval,
-    interval_estimates,
+    iqm_text,
     normalized,
     performance_profiles,
-    probability_of_improvement,
-    verdict,
 )
+from sb3_pg.zoo.statistics import comparison as comparison_of
 
 OUT = Path(__file__).resolve().parent.parent / "docs" / "benchmarks" / "mujoco"
 ENVS = ["HalfCheetah-v5", "Hopper-v5", "Walker2d-v5", "Ant-v5"]
@@ -80,12 +79,8 @@ def comparison(first: str, second: str, envs: list[str]) -> None:
         seeds = sorted(set(ours) & set(theirs))
         for name, measure in (("final AverageReturn", final_return), ("evaluation", evaluation)):
             a, b = [measure(ours[s]) for s in seeds], [measure(theirs[s]) for s in seeds]
-            cells = []
-            for values in (a, b):
-                estimate = interval_estimates(values)
-                cells.append(format_interval(estimate["iqm"], estimate["iqm_low"], estimate["iqm_high"], 0))
-            p, low, high = probability_of_improvement(a, b)
-            cells += [format_interval(p, low, high, 2), verdict(low, high, len(seeds))]
+            c = comparison_of(a, b)
+            cells = [iqm_text(a, 0), iqm_text(b, 0), format_interval(c["p"], c["low"], c["high"], 2), c["verdict"]]
             print(f"| {env} ({len(seeds)} seeds) | {name} | " + " | ".join(cells) + " |")
 
 
@@ -115,14 +110,10 @@ def suite() -> None:
         if not ours:
             continue
         a, b = [final_return(r) for r in ours.values()], [final_return(r) for r in theirs.values()]
-        cells = []
-        for values in (a, b):
-            estimate = interval_estimates(values)
-            cells.append(format_interval(estimate["iqm"], estimate["iqm_low"], estimate["iqm_high"], 0))
-        p, low, high = probability_of_improvement(a, b)
+        c = comparison_of(a, b)
         published = TIANSHOU_PUBLISHED.get(env)
-        print(f"| {env} | {len(a)} / {len(b)} | " + " | ".join(cells)
-              + f" | {format_interval(p, low, high, 2)} | {verdict(low, high, min(len(a), len(b))) if b else '-'}"
+        print(f"| {env} | {len(a)} / {len(b)} | {iqm_text(a, 0)} | {iqm_text(b, 0)}"
+              + f" | {format_interval(c['p'], c['low'], c['high'], 2)} | {c['verdict'] or '-'}"
               + f" | {best_point_of_mean_curve(list(ours.values())):.0f} | {f'{published:.0f}' if published else '-'} |")
 
 

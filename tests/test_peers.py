@@ -23,7 +23,7 @@ def test_the_examples_settings_are_built():
 
     from sb3_pg.zoo.tianshou_peer import build
 
-    trpo, _ = build("tianshou_trpo", "Hopper-v5", 1_000_000)
+    trpo = build("tianshou_trpo", "Hopper-v5", 1_000_000)
     assert (trpo.max_kl, trpo.backtrack_coeff, trpo.max_backtracks, trpo.optim_critic_iters) == (0.01, 0.8, 10, 20)
     assert trpo.gamma == 0.99 and trpo.gae_lambda == 0.95 and trpo.return_scaling and trpo.advantage_normalization
     actor = trpo.policy.actor
@@ -33,9 +33,9 @@ def test_the_examples_settings_are_built():
     # The mean's last layer scaled by 0.01 at the start: initial means near 0
     (mean_layer,) = [m for m in actor.mu.modules() if isinstance(m, torch.nn.Linear)]
     assert mean_layer.weight.abs().max() < 0.05 and torch.all(mean_layer.bias == 0)
-    npg, _ = build("tianshou_npg", "Hopper-v5", 1_000_000)
+    npg = build("tianshou_npg", "Hopper-v5", 1_000_000)
     assert npg.trust_region_size == 0.1 and not hasattr(npg, "max_kl")
-    reinforce, _ = build("tianshou_reinforce", "Hopper-v5", 1_000_000)
+    reinforce = build("tianshou_reinforce", "Hopper-v5", 1_000_000)
     assert reinforce.discounted_return_computation.return_standardization
     assert reinforce.policy.action_bound_method == "tanh" and trpo.policy.action_bound_method == "clip"
 
@@ -76,7 +76,7 @@ def test_the_deterministic_evaluation_equals_tianshous_own_test_collector(tmp_pa
     folder = train(algo, "Pendulum-v1", 3, tmp_path, 2048)
     ours, lengths = evaluate(folder, 1, 123)
     # The oracle: Tianshou's test path (its collector on a normalised env with the run's statistics frozen)
-    algorithm, _ = build(algo, "Pendulum-v1", 2048)
+    algorithm = build(algo, "Pendulum-v1", 2048)
     state = torch.load(folder / "policy.pth", weights_only=False)
     algorithm.load_state_dict(state["model"])
     envs = VectorEnvNormObs(DummyVectorEnv([lambda: gym.make("Pendulum-v1")]), update_obs_rms=False)

@@ -17,7 +17,7 @@ finishes. With ``--eval-episodes N`` its final policy is then evaluated: ``N`` e
 deterministic actions on a fresh env (seed ``10000 + seed``; the run's ``VecNormalize``
 statistics, frozen, where it had them), written to ``evaluation.json``. Then the run's compact
 record (its result, its evaluation and the progress columns the summaries and plots read) goes
-into ``<out>/data/<label>/<env>.json.gz`` and the working folder is removed, unless
+into ``<out>/data/<label>/<env>.runs.gz`` and the working folder is removed, unless
 ``--keep-runs`` (:mod:`sb3_pg.zoo.run_records`). A recorded run is not re-run; an unfinished one
 is started again, or, with ``--checkpoint-freq STEPS``, resumed from its last checkpoint (taken
 at most every STEPS steps: a killed run loses no more; see :mod:`sb3_pg.zoo.checkpoints`).
@@ -43,7 +43,7 @@ from typing import Any
 
 import numpy as np
 
-from sb3_pg.zoo import run_records
+from sb3_pg.zoo import run_records, statistics
 from sb3_pg.zoo.checkpoints import POINTER as CHECKPOINT_POINTER
 from sb3_pg.zoo.config import EXPERIMENTS, UsageError
 from sb3_pg.zoo.tianshou_peer import PEER_ALGOS
@@ -327,19 +327,24 @@ def collect(out: Path, specs: list[Spec], seeds: list[int]) -> dict[tuple[str, s
     """
     runs: dict[tuple[str, str], list[dict]] = {}
     for spec in specs:
+        recorded = run_records.read_records(run_records.record_path(out, spec.folder, spec.env)).get("seeds", {})
         for seed in seeds:
-            record = run_records.find_record(out, spec.folder, spec.env, seed)
-            result_path = run_folder(out, spec, seed) / "result.json"
-            if record is not None:
-                runs.setdefault((spec.label, spec.env), []).append(run_records.as_run(record))
-            elif result_path.exists():
-                result = json.loads(result_path.read_text())
-                result["progress"] = read_progress(progress_path(result_path.parent))
-                evaluation_path = result_path.parent / "evaluation.json"
-                if evaluation_path.exists():
-                    result["evaluation"] = json.loads(evaluation_path.read_text())
-                runs.setdefault((spec.label, spec.env), []).append(result)
+            folder = run_folder(out, spec, seed)
+            if str(seed) in recorded:
+                runs.setdefault((spec.label, spec.env), []).append(run_records.as_run(recorded[str(seed)]))
+            elif (folder / "result.json").exists():
+                runs.setdefault((spec.label, spec.env), []).append(run_from_folder(folder))
     return runs
+
+
+def run_from_folder(folder: Path) -> dict:
+    """:return: a finished run's working folder as :func:`collect` gives runs (its result, ``progress``, ``evaluation``)"""
+    result = json.loads((folder / "result.json").read_text())
+    result["progress"] = read_progress(progress_path(folder))
+    evaluation_path = folder / "evaluation.json"
+    if evaluation_path.exists():
+        result["evaluation"] = json.loads(evaluation_path.read_text())
+    return result
 
 
 def collect_all(out: Path, seeds: list[int] | None) -> dict[tuple[str, str], list[dict]]:
@@ -364,8 +369,6 @@ def summarize(out: Path, runs: dict[tuple[str, str], list[dict]], compare: list[
         run of the first beats one of the second, with its interval and verdict
         (:mod:`sb3_pg.zoo.statistics`), on the final AverageReturn and on the evaluation
     """
-    from sb3_pg.zoo.statistics import interval_estimates
-
     rows: list[dict[str, Any]] = []
     for (label, env), results in runs.items():
         results = sorted(results, key=lambda r: r["seed"])
@@ -383,14 +386,14 @@ def summarize(out: Path, runs: dict[tuple[str, str], list[dict]], compare: list[
             kl = float(np.nanmean([np.nanmean(series(r["progress"], kl_key(r["algo"]))) for r in results]))
         solved = [not math.isnan(r) for r in reached]
         row: dict[str, Any] = dict(label=label, env=env, seeds=len(results))
-        row.update({f"final_return_{k}": v for k, v in interval_estimates(finals).items()})
+        row.update({f"final_return_{k}": v for k, v in statistics.interval_estimates(finals).items()})
         row.update(
             threshold=threshold, solved_fraction=float(np.mean(solved)) if threshold is not None else math.nan,
             timesteps_to_solve_mean=float(np.mean([r for r in reached if not math.isnan(r)])) if any(solved) else math.nan,
             timesteps=int(np.mean([r["timesteps"] for r in results])),
             wall_time_s=float(np.mean([r["wall_time_s"] for r in results])), fps=float(np.mean([r["fps"] for r in results])),
             per_seed=_per_seed(finals), mean_kl=kl, eval_seeds=int(np.sum(~np.isnan(evaluations))))
-        row.update({f"eval_return_{k}": v for k, v in interval_estimates(evaluations).items()})
+        row.update({f"eval_return_{k}": v for k, v in statistics.interval_estimates(evaluations).items()})
         row.update(eval_per_seed=_per_seed(evaluations), seed_list=" ".join(str(r["seed"]) for r in results),
                    iterations_to_solve=" ".join("-" if i is None else str(i) for i in reached_iteration))
         rows.append(row)
@@ -428,15 +431,11 @@ def summarize(out: Path, runs: dict[tuple[str, str], list[dict]], compare: list[
 
 
 def _interval(row: dict[str, Any], key: str) -> str:
-    from sb3_pg.zoo.statistics import format_interval
-
-    return format_interval(row[key], row[f"{key}_low"], row[f"{key}_high"])
+    return statistics.format_interval(row[key], row[f"{key}_low"], row[f"{key}_high"])
 
 
 def comparison_lines(out: Path, runs: dict[tuple[str, str], list[dict]], compare: list[tuple[str, str]]) -> list[str]:
     """Write comparisons.csv; :return: its markdown table: per pair and env, P(first > second) with its interval and verdict"""
-    from sb3_pg.zoo.statistics import MIN_RUNS_FOR_VERDICT, format_interval, probability_of_improvement, verdict
-
     rows = []
     for first, second in compare:
         for env in sorted({env for label, env in runs if label == first} & {env for label, env in runs if label == second}):
@@ -444,10 +443,9 @@ def comparison_lines(out: Path, runs: dict[tuple[str, str], list[dict]], compare
             row: dict[str, Any] = dict(first=first, second=second, env=env, seeds_first=len(a), seeds_second=len(b))
             for measure, values in (("final", lambda r: series(r["progress"], "rollout/ep_rew_mean")[-1]),
                                     ("eval", lambda r: r["evaluation"]["mean_return"] if "evaluation" in r else math.nan)):
-                p, low, high = probability_of_improvement([values(r) for r in a], [values(r) for r in b])
-                runs_each = min(np.sum(~np.isnan([values(r) for r in a])), np.sum(~np.isnan([values(r) for r in b])))
-                row.update({f"{measure}_p_improvement": p, f"{measure}_low": low, f"{measure}_high": high,
-                            f"{measure}_verdict": "" if math.isnan(p) else verdict(low, high, int(runs_each))})
+                c = statistics.comparison([values(r) for r in a], [values(r) for r in b])
+                row.update({f"{measure}_p_improvement": c["p"], f"{measure}_low": c["low"], f"{measure}_high": c["high"],
+                            f"{measure}_verdict": c["verdict"]})
             rows.append(row)
     with open(out / "comparisons.csv", "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=list(rows[0]) if rows else ["first"])
@@ -456,13 +454,14 @@ def comparison_lines(out: Path, runs: dict[tuple[str, str], list[dict]], compare
     lines = ["## Comparisons", "",
              "P(first > second): the probability that a run of the first configuration ends above one of the second "
              "(ties half), with its 95% bootstrap CI. Verdict: *ahead* if the CI lies above 0.5, *behind* if below, "
-             f"*level* otherwise; *too few runs* with fewer than {MIN_RUNS_FOR_VERDICT} on a side.", "",
+             f"*level* otherwise; *too few runs* with fewer than {statistics.MIN_RUNS_FOR_VERDICT} on a side.", "",
              "| first | second | env | seeds | final AverageReturn: P(first > second) [95% CI] | verdict "
              "| evaluation: P(first > second) [95% CI] | verdict |", "|---|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(f"| {r['first']} | {r['second']} | {r['env']} | {r['seeds_first']} / {r['seeds_second']} "
-                     f"| {format_interval(r['final_p_improvement'], r['final_low'], r['final_high'], 2)} | {r['final_verdict']} "
-                     f"| {format_interval(r['eval_p_improvement'], r['eval_low'], r['eval_high'], 2)} "
+                     f"| {statistics.format_interval(r['final_p_improvement'], r['final_low'], r['final_high'], 2)} "
+                     f"| {r['final_verdict']} "
+                     f"| {statistics.format_interval(r['eval_p_improvement'], r['eval_low'], r['eval_high'], 2)} "
                      f"| {r['eval_verdict'] or '-'} |")
     return lines
 

@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from sb3_pg.zoo.checkpoints import POINTER
-from sb3_pg.zoo.config import UsageError
+from sb3_pg.zoo.config import import_extra
 
 #: How often a task looks for a new checkpoint of its run, and the driver for new checkpoints to write
 POLL_SECONDS = 2.0
@@ -33,11 +33,7 @@ MAX_RETRIES = 3
 
 def import_ray() -> Any:
     """:raises UsageError: naming the extra, where Ray is not installed"""
-    try:
-        import ray
-    except ImportError as error:
-        raise UsageError('--ray needs Ray: pip install "sb3-pg[ray]"') from error
-    return ray
+    return import_extra("ray", '--ray needs Ray: pip install "sb3-pg[ray]"')
 
 
 def pack(folder: Path) -> bytes:

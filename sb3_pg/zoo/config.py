@@ -4,6 +4,7 @@ bad config into a one-line :class:`UsageError` before anything is written.
 """
 
 import difflib
+import importlib
 import inspect
 from dataclasses import dataclass
 from pathlib import Path
@@ -14,6 +15,17 @@ import sb3_pg
 
 class UsageError(Exception):
     """Bad command-line input or config: the CLI prints the message on one line and exits with 2."""
+
+
+def import_extra(module: str, message: str) -> Any:
+    """
+    :return: the imported ``module``
+    :raises UsageError: with ``message`` (which names the extra to install), where it is not installed
+    """
+    try:
+        return importlib.import_module(module)
+    except ImportError as error:
+        raise UsageError(message) from error
 
 
 def hyperparams_dir() -> Path:

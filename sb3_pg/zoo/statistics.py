@@ -119,6 +119,23 @@ def format_interval(point: float, low: float, high: float, digits: int = 1) -> s
     return f"{point:.{digits}f} [{low:.{digits}f}, {high:.{digits}f}]"
 
 
+def iqm_text(values: Sequence[float], digits: int = 1) -> str:
+    """:return: the runs' IQM with its 95% interval as ``iqm [low, high]`` (``-`` for no run)"""
+    estimate = interval_estimates(values)
+    return format_interval(estimate["iqm"], estimate["iqm_low"], estimate["iqm_high"], digits)
+
+
+def comparison(first: Sequence[float], second: Sequence[float]) -> dict[str, Any]:
+    """
+    :return: ``p``, ``low``, ``high`` (:func:`probability_of_improvement`) and ``verdict``
+        (:func:`verdict`, on the runs each side has a value for; ``""`` where a side has none)
+    """
+    p, low, high = probability_of_improvement(first, second)
+    runs_each = min(int(np.sum(~np.isnan(np.asarray(first, dtype=float)))),
+                    int(np.sum(~np.isnan(np.asarray(second, dtype=float)))))
+    return dict(p=p, low=low, high=high, verdict="" if np.isnan(p) else verdict(low, high, runs_each))
+
+
 def normalized(scores: np.ndarray, low: np.ndarray, high: np.ndarray) -> np.ndarray:
     """:return: ``(scores - low) / (high - low)`` per task (the last axis): 0 at ``low``, 1 at ``high``"""
     return (np.asarray(scores, dtype=float) - low) / (high - low)

@@ -40,6 +40,8 @@ from typing import Any
 
 import numpy as np
 
+from sb3_pg.zoo.config import import_extra
+
 #: Our spec names of Tianshou's algorithms
 PEER_ALGOS = ("tianshou_trpo", "tianshou_npg", "tianshou_reinforce")
 DEFAULT_TIMESTEPS = 1_000_000
@@ -58,17 +60,11 @@ BUFFER_SIZE = 4096
 
 
 def _import_tianshou() -> Any:
-    from sb3_pg.zoo.config import UsageError
-
-    try:
-        import tianshou
-    except ImportError as error:
-        raise UsageError('tianshou_* runs need Tianshou: pip install "sb3-pg[peers]"') from error
-    return tianshou
+    return import_extra("tianshou", 'tianshou_* runs need Tianshou: pip install "sb3-pg[peers]"')
 
 
-def build(algo: str, env_id: str, total_timesteps: int) -> tuple[Any, Any]:
-    """:return: Tianshou's algorithm for ``algo`` on ``env_id`` with its example's settings, and a probe env"""
+def build(algo: str, env_id: str, total_timesteps: int) -> Any:
+    """:return: Tianshou's algorithm for ``algo`` on ``env_id`` with its example's settings"""
     import gymnasium as gym
     import torch
     from tianshou.algorithm import NPG, TRPO, Reinforce
@@ -122,7 +118,8 @@ def build(algo: str, env_id: str, total_timesteps: int) -> tuple[Any, Any]:
                              max_backtracks=settings["max_backtracks"])
         else:
             algorithm = NPG(**on_policy, trust_region_size=settings["trust_region_size"])
-    return algorithm, env
+    env.close()  # read for its spaces only
+    return algorithm
 
 
 def run_folder(out: Path, algo: str, env_id: str) -> Path:
@@ -133,20 +130,19 @@ def run_folder(out: Path, algo: str, env_id: str) -> Path:
 def train(algo: str, env_id: str, seed: int, out: Path, total_timesteps: int) -> Path:
     """Train one run; :return: its folder (``progress.csv``, ``policy.pth``, ``config.json``)"""
     _import_tianshou()
+    import gymnasium as gym
     import torch
     from tianshou.data import Collector, CollectStats, VectorReplayBuffer
     from tianshou.env import DummyVectorEnv, VectorEnvNormObs
     from tianshou.trainer import OnPolicyTrainerParams
 
     torch.set_num_threads(1)
-    import gymnasium as gym
-
     settings = SETTINGS[algo]
     folder = run_folder(out, algo, env_id)
     folder.mkdir(parents=True, exist_ok=True)
     np.random.seed(seed)
     torch.manual_seed(seed)
-    algorithm, _ = build(algo, env_id, total_timesteps)
+    algorithm = build(algo, env_id, total_timesteps)
     envs = DummyVectorEnv([lambda: gym.make(env_id) for _ in range(settings["n_envs"])])
     envs.seed(seed)
     train_envs = VectorEnvNormObs(envs)
@@ -218,7 +214,7 @@ def evaluate(folder: Path, n_episodes: int, seed: int) -> tuple[list[float], lis
     from tianshou.data import Batch
 
     config = json.loads((folder / "config.json").read_text())
-    algorithm, _ = build(config["algo"], config["env"], config["total_timesteps"])
+    algorithm = build(config["algo"], config["env"], config["total_timesteps"])
     state = torch.load(folder / "policy.pth", weights_only=False)
     algorithm.load_state_dict(state["model"])
     obs_rms = state["obs_rms"]
