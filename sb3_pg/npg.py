@@ -12,7 +12,7 @@ from sb3_pg.common.arguments import check_natural_gradient_arguments, check_opti
 from sb3_pg.common.flat import assign_flat_parameters, flat_parameters
 from sb3_pg.common.natural_gradient import ConjugateGradientResult, FisherVectorProduct, conjugate_gradient
 from sb3_pg.common.policy_gradient import PolicyGradientBase
-from sb3_pg.common.policy_parts import observation_rows
+from sb3_pg.common.policy_parts import n_observations, observation_rows
 from sb3_pg.common.surrogate import PolicyBatch
 
 SelfNPG = TypeVar("SelfNPG", bound="NPG")
@@ -221,7 +221,7 @@ class NPG(PolicyGradientBase):
     def _fisher_states(self, obs: PyTorchObs) -> PyTorchObs:
         """The states the Fisher-vector products average over: a random fraction, a stride, or all."""
         if self.fisher_sample_fraction is not None:
-            n = len(obs[next(iter(obs))]) if isinstance(obs, dict) else len(obs)
+            n = n_observations(obs)
             # torch's generator: seeded with the model, so reproducible
             return observation_rows(obs, th.randperm(n, device=self.device)[: max(1, int(self.fisher_sample_fraction * n))])
         return observation_rows(obs, slice(None, None, self.sub_sampling_factor))

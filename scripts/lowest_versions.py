@@ -3,7 +3,7 @@ The lowest versions pyproject.toml allows, as pip pins: each core dependency at 
 then those of the extras, or of single packages of an extra, named on the command line
 (``.ci/run``'s lowest-versions step installs them, and runs the tests that need nothing more)::
 
-    python scripts/lowest_versions.py extra sb3-contrib    # stable-baselines3==2.7.0 ... sb3-contrib==2.7.0
+    python scripts/lowest_versions.py extra    # stable-baselines3==2.7.0 sb3-contrib==2.7.0 ... tqdm==... rich==...
 """
 
 import re

@@ -13,19 +13,43 @@ def _categorical_hessian(logits):
     return th.diag_embed(p) - th.einsum("si,sj->sij", p, p)
 
 
-def _output_blocks(policy, obs):
+def masked_probabilities(logits, masks):
+    """The categorical renormalised over the valid actions: ``p_i = m_i e^{z_i} / sum_j m_j e^{z_j}``."""
+    weights = (logits - logits.max(-1, keepdim=True).values).exp() * masks
+    return weights / weights.sum(-1, keepdim=True)
+
+
+def _masked_categorical_hessian(masks):
+    # The KL's Hessian in the logits of the renormalised categorical: diag(p) - p p^T, zero on invalid actions
+    def hessian(logits):
+        p = masked_probabilities(logits, masks)
+        return th.diag_embed(p) - th.einsum("si,sj->sij", p, p)
+
+    return hessian
+
+
+def _output_blocks(policy, obs, masks=None):
     """
     The parameters of the distribution SB3's ``get_distribution`` builds, each with the Hessian
     of KL(old || new) with respect to it at new = old, per state, in closed form.
 
+    :param masks: For an sb3-contrib maskable policy, ``(n_states, sum of choices)`` 0/1 masks:
+        the Hessians are then those of each categorical renormalised over its valid actions
     :return: list of (tensor of shape (n_states, k), function mapping that tensor to the
         (n_states, k, k) Hessian)
     """
-    distribution = policy.get_distribution(obs).distribution
+    built = policy.get_distribution(obs)  # without masks: the raw logits
+    # sb3-contrib's MaskableMultiCategoricalDistribution keeps its list as ``distributions``
+    distribution = built.distributions if getattr(built, "distributions", None) else built.distribution
     parts = distribution if isinstance(distribution, list) else [distribution]
     blocks = []
+    start = 0
     for part in parts:
-        if isinstance(part, Categorical):
+        if masks is not None:
+            width = part.logits.shape[-1]
+            blocks.append((part.logits, _masked_categorical_hessian(masks[:, start:start + width].to(part.logits.dtype))))
+            start += width
+        elif isinstance(part, Categorical):
             # KL = sum p0 (log p0 - log p); Hessian in the logits: diag(p) - p p^T
             blocks.append((part.logits, _categorical_hessian))
         elif isinstance(part, Bernoulli):
@@ -41,7 +65,7 @@ def _output_blocks(policy, obs):
     return blocks
 
 
-def fisher_oracle(policy, param_names, obs):
+def fisher_oracle(policy, param_names, obs, masks=None):
     """
     ``v -> F v`` and the rows of the Jacobian, with ``F = J^T H J / n_states``: ``J`` the
     Jacobian of the distribution's parameters with respect to the named parameters (on a fresh
@@ -50,6 +74,7 @@ def fisher_oracle(policy, param_names, obs):
     :param policy: An SB3 ActorCriticPolicy (not modified)
     :param param_names: Names in ``policy.named_parameters()``, in the order of the flat vectors
     :param obs: Observations (tensor or dict of tensors)
+    :param masks: Action masks of a maskable policy's states (see :func:`_output_blocks`)
     :return: (function v -> F v, the explicit F when it is small enough, else None)
     """
     # A fresh network with the same weights (a deep copy would also copy SB3's cached
@@ -59,7 +84,7 @@ def fisher_oracle(policy, param_names, obs):
     clone.load_state_dict(policy.state_dict())
     named = dict(clone.named_parameters())
     params = [named[name] for name in param_names]
-    blocks = _output_blocks(clone, obs)
+    blocks = _output_blocks(clone, obs, masks)
     n_states = blocks[0][0].shape[0]
     rows, hessians = [], []
     for output, hessian_of in blocks:
@@ -108,7 +133,7 @@ def closed_form_kl(old, new):
     raise TypeError(type(old))
 
 
-def explicit_fisher(policy, params, obs):
-    """The Fisher matrix of ``params`` from :func:`fisher_oracle`."""
+def explicit_fisher(policy, params, obs, masks=None):
+    """The Fisher matrix of ``params`` from :func:`fisher_oracle` (of the masked distributions where ``masks`` is given)."""
     names = {id(p): name for name, p in policy.named_parameters()}
-    return fisher_oracle(policy, [names[id(p)] for p in params], obs)[1]
+    return fisher_oracle(policy, [names[id(p)] for p in params], obs, masks)[1]

@@ -13,9 +13,10 @@ import yaml
 from rl_zoo3.utils import ALGOS
 
 from sb3_pg import NPG, TRPO, VanillaPG
-from sb3_pg.zoo import ZOO_ALGOS, register
+from sb3_pg.zoo import CONTRIB_ALGOS, MASKABLE_ALGOS, ZOO_ALGOS, register
 from sb3_pg.zoo.cli import main
 from sb3_pg.zoo.config import EXPERIMENTS, hyperparams_dir
+from sb3_pg.zoo.masked_envs import MASKED_TASKS
 from sb3_pg.zoo.samplers import convert_params, sample_npg_params, sample_trpo_params, sample_vpg_params
 
 REPO = Path(__file__).resolve().parent.parent
@@ -27,7 +28,7 @@ def sb3_pg(*args: str, cwd: Path) -> subprocess.CompletedProcess:
                           timeout=300)
 
 
-@pytest.mark.parametrize("algo", list(ZOO_ALGOS))
+@pytest.mark.parametrize("algo", [algo for algo in ZOO_ALGOS if algo not in MASKABLE_ALGOS])
 def test_train_then_enjoy_through_the_command(tmp_path, algo):
     trained = sb3_pg("train", "--algo", algo, "--env", "CartPole-v1", "-n", "512", "--seed", "3", "-f", "logs",
                      "--eval-freq", "256", "--eval-episodes", "2", "--num-threads", "1",
@@ -46,6 +47,30 @@ def test_train_then_enjoy_through_the_command(tmp_path, algo):
                     "--num-threads", "1", cwd=tmp_path)
     assert played.returncode == 0, played.stderr[-2000:]
     assert "Mean reward" in played.stdout
+
+
+@pytest.mark.parametrize("algo", MASKABLE_ALGOS)
+def test_maskable_train_evaluate_and_enjoy_send_no_invalid_action(tmp_path, algo):
+    # MaskRecording-v0 raises on an invalid action: in training, in rl-zoo's evaluation and in enjoy
+    env = {**ENV, "PYTHONPATH": str(REPO)}
+    common = ["--env", "MaskRecording-v0", "--gym-packages", "tests.masked_envs", "-f", "logs", "--num-threads", "1"]
+    trained = subprocess.run([sys.executable, "-m", "sb3_pg", "train", "--algo", algo, *common, "-n", "256", "--seed", "1",
+                              "--eval-freq", "128", "--eval-episodes", "2", "-params", "n_steps:64"],
+                             cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+    assert trained.returncode == 0, trained.stderr[-2000:]
+    run = tmp_path / "logs" / algo / "MaskRecording-v0_1"
+    assert (run / "evaluations.npz").is_file()
+    model = ALGOS[algo].load(run / "MaskRecording-v0.zip")
+    assert model.num_timesteps == 256
+    played = subprocess.run([sys.executable, "-m", "sb3_pg", "enjoy", "--algo", algo, *common, "-n", "100", "--no-render"],
+                            cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+    assert played.returncode == 0, played.stderr[-2000:]
+    assert "invalid action" not in played.stderr
+
+
+def test_record_video_of_a_maskable_agent_is_refused_with_what_to_run(tmp_path):
+    done = sb3_pg("record_video", "--algo", "sb3pg_trpo_mask", "--env", "TicTacToe-v0", cwd=tmp_path)
+    assert done.returncode == 2 and "sb3-pg enjoy --algo sb3pg_trpo_mask" in done.stderr
 
 
 def test_default_command_trains_where_enjoy_finds_it(tmp_path):
@@ -125,7 +150,7 @@ def yaml_entries():
     register()
     entries = []
     files = {EXPERIMENTS[name].config: EXPERIMENTS[name].algo for name in EXPERIMENTS}
-    files.update({f"{algo}.yml": algo for algo in ZOO_ALGOS})
+    files.update({f"{algo}.yml": algo for algo in [*ZOO_ALGOS, *CONTRIB_ALGOS]})
     files.update({"benchmark/sb3pg_trpo.yml": "sb3pg_trpo", "benchmark/trpo.yml": "trpo"})
     for config, algo in sorted(files.items()):
         for env_id, hyperparams in yaml.safe_load((hyperparams_dir() / config).read_text()).items():
@@ -136,7 +161,7 @@ def yaml_entries():
 
 def test_every_shipped_yaml_is_named_by_an_experiment_or_an_algorithm():
     shipped = {str(path.relative_to(hyperparams_dir())) for path in hyperparams_dir().rglob("*.yml")}
-    named = {exp.config for exp in EXPERIMENTS.values()} | {f"{algo}.yml" for algo in ZOO_ALGOS}
+    named = {exp.config for exp in EXPERIMENTS.values()} | {f"{algo}.yml" for algo in [*ZOO_ALGOS, *CONTRIB_ALGOS]}
     assert shipped == named | {"benchmark/sb3pg_trpo.yml", "benchmark/trpo.yml"}
     for name, exp in EXPERIMENTS.items():
         assert exp.env in yaml.safe_load(exp.path.read_text()), name
@@ -192,7 +217,7 @@ def test_default_entries_are_rl_zoos_tuned_sb3_contrib_entries_translated():
     translation = {"value_fitter": "adam", "value_target": "lambda_return", "normalize_advantage": True,
                    "line_search_max_iter": 10}
     assert {"LunarLanderContinuous-v3", "BipedalWalker-v3", "Swimmer-v5"} <= set(ours)
-    for env_id in set(ours) - thesis - set(TIANSHOU_MUJOCO_ENVS):
+    for env_id in set(ours) - thesis - set(TIANSHOU_MUJOCO_ENVS) - set(MASKED_TASKS):
         theirs = zoo[env_id.replace("-v5", "-v4")]
         space = gym.make(env_id).action_space
         action_dim = int(np.prod(space.shape)) if isinstance(space, gym.spaces.Box) else 1

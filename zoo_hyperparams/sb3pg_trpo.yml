@@ -235,3 +235,12 @@ Swimmer-v5:
   normalize_advantage: true
   line_search_max_iter: 10
   target_kl: 0.02
+
+# The masking benchmark's tasks (docs/benchmarks.md, "Invalid-action masking"): the unmasked TRPO
+# with the settings of sb3pg_trpo_mask.yml, for the share of invalid actions it sends
+InvalidActionDiscrete-v0: &masked-task
+  n_timesteps: !!float 1e5
+  policy: 'MlpPolicy'
+  callback: sb3_pg.common.callbacks.InvalidActionShare
+InvalidActionMultiDiscrete-v0: *masked-task
+TicTacToe-v0: *masked-task

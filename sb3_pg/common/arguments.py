@@ -16,7 +16,7 @@ from typing import Any
 
 from gymnasium import spaces
 
-from sb3_pg.common.buffers import VALUE_TARGETS, PGDictRolloutBuffer, PGRolloutBuffer
+from sb3_pg.common.buffers import VALUE_TARGETS, ValueTargetMixin
 
 VALUE_FITTERS = ("lbfgs", "adam")
 SUPPORTED_ACTION_SPACES = (spaces.Box, spaces.Discrete, spaces.MultiDiscrete, spaces.MultiBinary)
@@ -102,7 +102,7 @@ def _own_rollout(arguments: Mapping[str, Any]) -> bool:
 
 def _pg_buffer(arguments: Mapping[str, Any]) -> bool:
     buffer_class = arguments["rollout_buffer_class"]
-    return buffer_class is None or issubclass(buffer_class, (PGRolloutBuffer, PGDictRolloutBuffer))
+    return buffer_class is None or issubclass(buffer_class, ValueTargetMixin)
 
 
 _SB3_ROLLOUT = "SB3's collect_rollouts (batched_rollout=False without batch_episodes)"
@@ -125,8 +125,8 @@ OPTION_RULES: tuple[OptionRule, ...] = (
     OptionRule("value_target='discounted_return' or critic_time_feature=True", "a PGRolloutBuffer",
                ("value_target", "critic_time_feature", "rollout_buffer_class"),
                lambda a: a["value_target"] == "discounted_return" or a["critic_time_feature"], _pg_buffer,
-               "{needs_buffer} needs a rollout buffer derived from sb3_pg.common.buffers.PGRolloutBuffer or "
-               "PGDictRolloutBuffer, got {rollout_buffer_class.__name__}",
+               "{needs_buffer} needs a rollout buffer derived from sb3_pg.common.buffers.ValueTargetMixin (PGRolloutBuffer, "
+               "PGDictRolloutBuffer or their maskable variants), got {rollout_buffer_class.__name__}",
                lambda a: {"needs_buffer": "critic_time_feature=True" if a["critic_time_feature"]
                           else "value_target='discounted_return'"}),
     OptionRule("a critic learning rate", "value_fitter='adam'",
@@ -208,8 +208,9 @@ def check_line_search_arguments(target_kl: Any, shrinking_factor: Any, max_iter:
     check_positive_int("line_search_max_iter", max_iter)
 
 
-def check_action_space(algorithm: str, action_space: spaces.Space | None) -> None:
-    """:raises InvalidArgumentTypeError: for an action space none of the algorithms supports (``None``: not known yet)"""
-    if action_space is not None and not isinstance(action_space, SUPPORTED_ACTION_SPACES):
-        names = ", ".join(s.__name__ for s in SUPPORTED_ACTION_SPACES)
+def check_action_space(algorithm: str, action_space: spaces.Space | None,
+                       supported: tuple[type[spaces.Space], ...] = SUPPORTED_ACTION_SPACES) -> None:
+    """:raises InvalidArgumentTypeError: for an action space not in ``supported`` (``None``: not known yet)"""
+    if action_space is not None and not isinstance(action_space, supported):
+        names = ", ".join(s.__name__ for s in supported)
         raise InvalidArgumentTypeError(f"{algorithm} supports action spaces {names}; got {action_space}")

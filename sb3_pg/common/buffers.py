@@ -8,6 +8,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 import torch as th
+from sb3_contrib.common.maskable.buffers import MaskableDictRolloutBuffer, MaskableRolloutBuffer
 from stable_baselines3.common.buffers import DictRolloutBuffer, RolloutBuffer
 from stable_baselines3.common.type_aliases import PyTorchObs
 from stable_baselines3.common.vec_env import VecNormalize
@@ -27,7 +28,20 @@ class TimedRolloutBufferSamples(NamedTuple):
     time_features: th.Tensor
 
 
-class _ValueTargetMixin:
+class MaskableTimedRolloutBufferSamples(NamedTuple):
+    """sb3-contrib's ``MaskableRolloutBufferSamples`` (or its dict variant) and each observation's ``t / T``."""
+
+    observations: PyTorchObs
+    actions: th.Tensor
+    old_values: th.Tensor
+    old_log_prob: th.Tensor
+    advantages: th.Tensor
+    returns: th.Tensor
+    action_masks: th.Tensor
+    time_features: th.Tensor
+
+
+class ValueTargetMixin:
     """
     Chooses what ``returns`` (the critic's regression target) holds; the advantages are always
     SB3's GAE(gamma, lambda).
@@ -47,6 +61,8 @@ class _ValueTargetMixin:
 
     value_target: str
     time_feature: bool
+    #: What the samples become with the time feature added
+    timed_samples_class: type = TimedRolloutBufferSamples
     gae_lambda: float
     returns: np.ndarray
     #: With ``time_feature``: ``t / T`` of each stored observation (written by the rollout)
@@ -76,7 +92,7 @@ class _ValueTargetMixin:
         if not self.time_feature:
             return samples
         time_features = self.to_torch(self.time_features[batch_inds].flatten())  # type: ignore[attr-defined]
-        return TimedRolloutBufferSamples(*samples, time_features)  # type: ignore[call-arg]
+        return self.timed_samples_class(*samples, time_features)
 
     def compute_returns_and_advantage(self, last_values: th.Tensor, dones: np.ndarray) -> None:
         if self.value_target == "discounted_return" and self.gae_lambda != 1.0:
@@ -91,9 +107,21 @@ class _ValueTargetMixin:
             super().compute_returns_and_advantage(last_values, dones)  # type: ignore[misc]
 
 
-class PGRolloutBuffer(_ValueTargetMixin, RolloutBuffer):
-    """SB3's ``RolloutBuffer`` with a choice of value target and the time feature (see ``_ValueTargetMixin``)."""
+class PGRolloutBuffer(ValueTargetMixin, RolloutBuffer):
+    """SB3's ``RolloutBuffer`` with a choice of value target and the time feature (see ``ValueTargetMixin``)."""
 
 
-class PGDictRolloutBuffer(_ValueTargetMixin, DictRolloutBuffer):
-    """SB3's ``DictRolloutBuffer`` with a choice of value target and the time feature (see ``_ValueTargetMixin``)."""
+class PGDictRolloutBuffer(ValueTargetMixin, DictRolloutBuffer):
+    """SB3's ``DictRolloutBuffer`` with a choice of value target and the time feature (see ``ValueTargetMixin``)."""
+
+
+class PGMaskableRolloutBuffer(ValueTargetMixin, MaskableRolloutBuffer):
+    """sb3-contrib's ``MaskableRolloutBuffer`` (each transition's action masks) with our value target and time feature."""
+
+    timed_samples_class = MaskableTimedRolloutBufferSamples
+
+
+class PGMaskableDictRolloutBuffer(ValueTargetMixin, MaskableDictRolloutBuffer):
+    """sb3-contrib's ``MaskableDictRolloutBuffer`` with our value target and time feature (see ``ValueTargetMixin``)."""
+
+    timed_samples_class = MaskableTimedRolloutBufferSamples

@@ -15,6 +15,7 @@ from stable_baselines3.common.buffers import RolloutBuffer
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
 from stable_baselines3.common.policies import ActorCriticPolicy
+from stable_baselines3.common.type_aliases import PyTorchObs
 from stable_baselines3.common.utils import obs_as_tensor
 from stable_baselines3.common.vec_env import VecEnv
 
@@ -54,10 +55,33 @@ def add_timeout_bootstraps(
 
 
 class CriticAfterSteps(OnPolicyAlgorithm):
-    """What both collectors share: they use the critic only after the last step, once :meth:`_finish_critic_fit` returns."""
+    """
+    What both collectors share: they use the critic only after the last step, once
+    :meth:`_finish_critic_fit` returns; and what a subclass may change in them: what the actor
+    reads at each step (:meth:`_actor_input`: the maskable algorithms add the env's action masks,
+    stored with the transition) and how the batch's values and log-probabilities are computed.
+    """
 
     def _finish_critic_fit(self) -> None:
         """Wait for a critic fit running beside the rollout, if one is (the algorithm's base runs them)."""
+
+    def _actor_input(self, env: VecEnv, obs_tensor: PyTorchObs) -> tuple[Any, dict[str, np.ndarray]]:
+        """
+        :param env: The env, at the state of ``obs_tensor``
+        :param obs_tensor: This step's observations
+        :return: what this step's actions are sampled from (here the observations), and the
+            buffer's other per-transition arrays by attribute name (here none)
+        """
+        return obs_tensor, {}
+
+    def _policy_actions(self, actor_input: Any) -> np.ndarray:
+        """:return: ``policy(obs)``'s actions (SB3's per-step forward pass) for this step's actor input"""
+        with th.no_grad():
+            return self.policy(actor_input)[0].cpu().numpy()
+
+    def _fill_values_and_log_probs(self, buffer: RolloutBuffer) -> None:
+        """The critic's values and the stored actions' log-probabilities of a full buffer, in one pass."""
+        fill_values_and_log_probs(self.policy, buffer, self.action_space)
 
 
 class BatchedRolloutMixin(CriticAfterSteps):
@@ -97,7 +121,8 @@ class BatchedRolloutMixin(CriticAfterSteps):
             if self.use_sde and self.sde_sample_freq > 0 and n_steps % self.sde_sample_freq == 0:
                 self.policy.reset_noise(env.num_envs)
             obs_tensor = obs_as_tensor(self._last_obs, self.device)  # type: ignore[arg-type]
-            actions = sampler(obs_tensor).cpu().numpy()
+            actor_input, extras = self._actor_input(env, obs_tensor)
+            actions = sampler(actor_input).cpu().numpy()
             clipped_actions = env_actions(self.policy, self.action_space, actions, clip=self.clip_actions)
             new_obs, rewards, dones, infos = env.step(clipped_actions)
             self.num_timesteps += env.num_envs
@@ -115,13 +140,13 @@ class BatchedRolloutMixin(CriticAfterSteps):
                     timeouts.append((rollout_buffer.pos, idx, terminal_obs, int(clock.steps[idx]) + 1))
             if clock.time_limit is not None:
                 rollout_buffer.time_features[rollout_buffer.pos] = clock.time()  # type: ignore[attr-defined]
-            add_transition(rollout_buffer, self._last_obs, actions, rewards, self._last_episode_starts)  # type: ignore[arg-type]
+            add_transition(rollout_buffer, self._last_obs, actions, rewards, self._last_episode_starts, extras)  # type: ignore[arg-type]
             self._last_obs = new_obs  # type: ignore[assignment]
             self._last_episode_starts = dones
             clock.tick(dones)
 
         self._finish_critic_fit()  # the critic fitted on the previous batch, from here on
-        fill_values_and_log_probs(self.policy, rollout_buffer, self.action_space)
+        self._fill_values_and_log_probs(rollout_buffer)
         if timeouts:
             rows, envs, terminal, terminal_steps = zip(*timeouts, strict=True)
             add_timeout_bootstraps(self.policy, rollout_buffer.rewards, (list(rows), list(envs)), list(terminal),
@@ -148,15 +173,19 @@ class EpisodeSteps:
     episode_steps: list[np.ndarray] = field(default_factory=list)
     #: ``(step, env) -> s_T`` where a time limit ended a kept episode
     terminal: dict[tuple[int, int], Any] = field(default_factory=dict)
+    #: The buffer's other per-transition arrays, by attribute name (a maskable buffer's ``action_masks``)
+    extras: dict[str, list[np.ndarray]] = field(default_factory=dict)
 
     def append(self, obs: Any, actions: np.ndarray, rewards: np.ndarray, dones: np.ndarray, kept: np.ndarray,
-               episode_steps: np.ndarray) -> None:
+               episode_steps: np.ndarray, extras: dict[str, np.ndarray]) -> None:
         self.observations.append(obs)
         self.actions.append(actions)
         self.rewards.append(rewards)
         self.dones.append(dones)
         self.kept.append(kept)
         self.episode_steps.append(episode_steps)
+        for name, value in extras.items():
+            self.extras.setdefault(name, []).append(value)
 
 
 class EpisodeBatchMixin(CriticAfterSteps):
@@ -203,11 +232,8 @@ class EpisodeBatchMixin(CriticAfterSteps):
             if self.use_sde and self.sde_sample_freq > 0 and n_steps % self.sde_sample_freq == 0:
                 self.policy.reset_noise(n_envs)
             obs_tensor = obs_as_tensor(self._last_obs, self.device)  # type: ignore[arg-type]
-            if self.batched_rollout:
-                actions = sampler(obs_tensor).cpu().numpy()
-            else:
-                with th.no_grad():
-                    actions = self.policy(obs_tensor)[0].cpu().numpy()
+            actor_input, extras = self._actor_input(env, obs_tensor)
+            actions = sampler(actor_input).cpu().numpy() if self.batched_rollout else self._policy_actions(actor_input)
             clipped_actions = env_actions(self.policy, self.action_space, actions, clip=self.clip_actions)
             new_obs, rewards, dones, infos = env.step(clipped_actions)
             self.num_timesteps += n_envs
@@ -220,7 +246,7 @@ class EpisodeBatchMixin(CriticAfterSteps):
                 info = infos[idx]
                 if self.bootstrap_time_limits and cut_by_time_limit(info):
                     steps.terminal[(n_steps, int(idx))] = info["terminal_observation"]
-            steps.append(self._last_obs, actions, rewards, dones, active.copy(), clock.steps)
+            steps.append(self._last_obs, actions, rewards, dones, active.copy(), clock.steps, extras)
             clock.tick(dones)
             n_steps += 1
             for idx in np.flatnonzero(dones & active):
@@ -263,6 +289,9 @@ class EpisodeBatchMixin(CriticAfterSteps):
         else:
             buffer.observations[:] = select(steps.observations).reshape(buffer.observations.shape)
         buffer.actions[:] = select(steps.actions).reshape(buffer.actions.shape)
+        for name, per_step in steps.extras.items():
+            storage = getattr(buffer, name)
+            storage[:] = select(per_step).reshape(storage.shape)
         rewards = select(steps.rewards).astype(np.float32)
         # A kept transition starts an episode at the env's first step or after its last done
         previous_done = np.vstack([np.ones((1, dones.shape[1]), dtype=bool), dones[:-1]])
@@ -273,7 +302,7 @@ class EpisodeBatchMixin(CriticAfterSteps):
         if clock.time_limit is not None:
             buffer.time_features[:, 0] = clock.time(episode_steps)  # type: ignore[attr-defined]
         self._finish_critic_fit()  # the critic fitted on the previous batch, from here on
-        fill_values_and_log_probs(self.policy, buffer, self.action_space)
+        self._fill_values_and_log_probs(buffer)
         if steps.terminal:
             row_of = {(int(t), int(e)): row for row, (e, t) in enumerate(order)}
             rows = [row_of[key] for key in steps.terminal]
@@ -297,5 +326,10 @@ class RolloutCollection(BatchedRolloutMixin, EpisodeBatchMixin):
             return self._collect_episodes(env, callback)
         if not self.batched_rollout:
             self._finish_critic_fit()  # SB3's rollout runs the critic at every step
-            return super().collect_rollouts(env, callback, rollout_buffer, n_rollout_steps)
+            return self._sb3_collect_rollouts(env, callback, rollout_buffer, n_rollout_steps)
         return self._collect_batched(env, callback, rollout_buffer, n_rollout_steps)
+
+    def _sb3_collect_rollouts(self, env: VecEnv, callback: BaseCallback, rollout_buffer: RolloutBuffer,
+                              n_rollout_steps: int) -> bool:
+        """SB3's own rollout (``batched_rollout=False``), the whole policy at every step."""
+        return super().collect_rollouts(env, callback, rollout_buffer, n_rollout_steps)

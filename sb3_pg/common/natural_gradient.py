@@ -15,7 +15,7 @@ from torch import nn
 from torch.func import functional_call, vjp
 
 from sb3_pg.common.flat import assign_flat_parameters, flat_parameters
-from sb3_pg.common.policy_parts import ActorModule, kl_per_state, torch_distribution
+from sb3_pg.common.policy_parts import actor_module, kl_per_state, torch_distribution
 
 
 @dataclass
@@ -83,7 +83,7 @@ class FisherVectorProduct:
 
     :param policy: The actor-critic policy, at ``theta_old``
     :param params: The actor's parameters (see :func:`~sb3_pg.common.policy_parts.actor_parameters`)
-    :param obs: States over which the KL is averaged
+    :param obs: States over which the KL is averaged (what the policy's actor module reads)
     :param damping: Added multiple of the identity (``cg_damping``)
     """
 
@@ -91,7 +91,7 @@ class FisherVectorProduct:
         self.damping = damping
         self.n_calls = 0
         # Each actor part once and nothing of the critic (see ActorModule)
-        module = ActorModule(policy)
+        module = actor_module(policy)
         names = {id(p): name for name, p in module.named_parameters()}
         self._names = [names[id(p)] for p in params]
         self._shapes = [p.shape for p in params]

@@ -22,12 +22,13 @@ from stable_baselines3.common.utils import explained_variance
 from torch import nn
 
 from sb3_pg.common.arguments import (
+    SUPPORTED_ACTION_SPACES,
     InvalidArgumentTypeError,
     check_action_space,
     check_option_combinations,
     check_policy_gradient_arguments,
 )
-from sb3_pg.common.buffers import PGDictRolloutBuffer, PGRolloutBuffer
+from sb3_pg.common.buffers import PGDictRolloutBuffer, PGRolloutBuffer, ValueTargetMixin
 from sb3_pg.common.collection import RolloutCollection
 from sb3_pg.common.critic import ADAM_CRITIC_LEARNING_RATE, CriticBatch, CriticFit, shuffled_orders
 from sb3_pg.common.episode_clock import EpisodeClock
@@ -113,6 +114,10 @@ class PolicyGradientBase(RolloutCollection):
     }
     #: Whether ``learning_rate`` is the Adam critic's rate (TRPO, as sb3-contrib's) rather than the policy step's
     _learning_rate_sets_critic: ClassVar[bool] = False
+    #: What the policy must be an instance of
+    _policy_base: ClassVar[type[BasePolicy]] = ActorCriticPolicy
+    #: The action spaces the algorithm takes
+    _action_spaces: ClassVar[tuple[type[spaces.Space], ...]] = SUPPORTED_ACTION_SPACES
 
     def __init__(
         self,
@@ -167,7 +172,7 @@ class PolicyGradientBase(RolloutCollection):
             supported_action_spaces=None,
         )
         # Without an env (``load(path)``) the spaces come later, from the saved model
-        check_action_space(type(self).__name__, getattr(self, "action_space", None))
+        check_action_space(type(self).__name__, getattr(self, "action_space", None), self._action_spaces)
         self.batch_episodes = batch_episodes
         self.batched_rollout = batched_rollout
         self.clip_actions = clip_actions
@@ -195,9 +200,8 @@ class PolicyGradientBase(RolloutCollection):
         self._setup_lr_schedule()
         self.set_random_seed(self.seed)
         if self.rollout_buffer_class is None:
-            dict_obs = isinstance(self.observation_space, spaces.Dict)
-            self.rollout_buffer_class = PGDictRolloutBuffer if dict_obs else PGRolloutBuffer
-        if issubclass(self.rollout_buffer_class, (PGRolloutBuffer, PGDictRolloutBuffer)):
+            self.rollout_buffer_class = self._default_rollout_buffer_class(isinstance(self.observation_space, spaces.Dict))
+        if issubclass(self.rollout_buffer_class, ValueTargetMixin):
             self.rollout_buffer_kwargs = {**self.rollout_buffer_kwargs, "value_target": self.value_target,
                                           "time_feature": self.critic_time_feature}
         if self.batch_episodes is None:
@@ -206,12 +210,11 @@ class PolicyGradientBase(RolloutCollection):
                 gamma=self.gamma, gae_lambda=self.gae_lambda, n_envs=self.n_envs, **self.rollout_buffer_kwargs)
         else:  # each rollout builds a buffer of its episodes
             self.rollout_buffer = None  # type: ignore[assignment]
-        self.policy = self.policy_class(  # type: ignore[assignment]
-            self.observation_space, self.action_space, self.lr_schedule, use_sde=self.use_sde, **self.policy_kwargs
-        ).to(self.device)
+        self.policy = self._make_policy().to(self.device)  # type: ignore[assignment]  # checked just below
         self._maybe_recommend_cpu()
-        if not isinstance(self.policy, ActorCriticPolicy):
-            raise InvalidArgumentTypeError(f"{type(self).__name__} needs an ActorCriticPolicy, got {type(self.policy).__name__}")
+        if not isinstance(self.policy, self._policy_base):
+            raise InvalidArgumentTypeError(f"{type(self).__name__} needs an {self._policy_base.__name__}, got "
+                                           f"{type(self.policy).__name__}")
         if self.critic_time_feature:
             # Before the critic's optimizer is built, and at load before the saved weights are
             widen_critic_input(self.policy, 1)
@@ -223,6 +226,16 @@ class PolicyGradientBase(RolloutCollection):
         self.critic_fit = CriticFit(self.policy, self.value_fitter, critic_rate, self.n_critic_updates)
         self.overlapped_fit = self._overlapped_fit()
         self._warned_overlap_off = False
+
+    @staticmethod
+    def _default_rollout_buffer_class(dict_observations: bool) -> type[RolloutBuffer]:
+        """:return: the rollout buffer class where none is given"""
+        return PGDictRolloutBuffer if dict_observations else PGRolloutBuffer
+
+    def _make_policy(self) -> BasePolicy:
+        """:return: a new policy of ``policy_class``, on the CPU"""
+        return self.policy_class(self.observation_space, self.action_space, self.lr_schedule, use_sde=self.use_sde,
+                                 **self.policy_kwargs)
 
     def _overlapped_fit(self) -> OverlappedCriticFit | None:
         """:return: the worker that fits the critic beside the next rollout, where ``overlap_critic_fit`` asks and it is exact"""

@@ -6,6 +6,7 @@ that define the action distribution, and the mean KL divergence between two poli
 
 from collections.abc import Sequence
 from functools import partial
+from typing import Any
 
 import numpy as np
 import torch as th
@@ -41,7 +42,7 @@ def actor_parameters(policy: ActorCriticPolicy) -> list[nn.Parameter]:
     :param policy: The actor-critic policy
     :return: The actor's parameters, each once, in a fixed order
     """
-    return list(ActorModule(policy).parameters())
+    return list(actor_module(policy).parameters())
 
 
 def critic_parameters(policy: ActorCriticPolicy) -> list[nn.Parameter]:
@@ -57,9 +58,26 @@ def critic_parameters(policy: ActorCriticPolicy) -> list[nn.Parameter]:
     return _unique_parameters(modules, exclude={id(p) for p in actor_parameters(policy)})
 
 
-def observation_rows(obs: PyTorchObs, index: th.Tensor | slice) -> PyTorchObs:
-    """:return: the rows ``index`` of a batch of observations (a tensor, or a dict of tensors)"""
-    return {key: value[index] for key, value in obs.items()} if isinstance(obs, dict) else obs[index]
+def observation_rows(obs: Any, index: th.Tensor | slice) -> Any:
+    """
+    :param obs: A batch of observations (a tensor, or a dict of tensors), or an actor input that
+        carries more with them and slices itself with a ``rows(index)`` method (the masked actor's)
+    :return: its rows ``index``
+    """
+    if isinstance(obs, th.Tensor):
+        return obs[index]
+    if isinstance(obs, dict):
+        return {key: value[index] for key, value in obs.items()}
+    return obs.rows(index)
+
+
+def n_observations(obs: Any) -> int:
+    """:return: how many observations a batch holds (as :func:`observation_rows` takes it)"""
+    if isinstance(obs, th.Tensor):
+        return len(obs)
+    if isinstance(obs, dict):
+        return len(obs[next(iter(obs))])
+    return len(obs)
 
 
 def _features(policy: ActorCriticPolicy, obs: PyTorchObs, extractor: nn.Module) -> th.Tensor:
@@ -194,15 +212,33 @@ class ActorModule(nn.Module):
         return (mean_actions,)
 
 
-def distribution_inputs(policy: ActorCriticPolicy, obs: PyTorchObs) -> tuple[th.Tensor, ...]:
+#: Actor modules of policy classes whose actor reads more than the observations (registered by
+#: :mod:`sb3_pg.common.masking` for sb3-contrib's maskable policies); any other policy: ActorModule
+_ACTOR_MODULES: dict[type, type[ActorModule]] = {}
+
+
+def register_actor_module(policy_class: type, module_class: type[ActorModule]) -> None:
+    """Make :func:`actor_module` build ``module_class`` for ``policy_class`` and its subclasses."""
+    _ACTOR_MODULES[policy_class] = module_class
+
+
+def actor_module(policy: ActorCriticPolicy) -> ActorModule:
+    """:return: the actor of ``policy`` as one module (:class:`ActorModule`, or the one registered for its class)"""
+    for cls in type(policy).__mro__:
+        if cls in _ACTOR_MODULES:
+            return _ACTOR_MODULES[cls](policy)
+    return ActorModule(policy)
+
+
+def distribution_inputs(policy: ActorCriticPolicy, obs: Any) -> tuple[th.Tensor, ...]:
     """
     The tensors that ``policy.action_dist.proba_distribution`` takes (see :class:`ActorModule`).
 
     :param policy: The actor-critic policy
-    :param obs: Observations
+    :param obs: Observations (with their action masks for a maskable policy: what its actor module reads)
     :return: Tuple of tensors
     """
-    return ActorModule(policy)(obs)
+    return actor_module(policy)(obs)
 
 
 def torch_distribution(policy: ActorCriticPolicy, inputs: Sequence[th.Tensor]) -> th.distributions.Distribution | list:
@@ -216,7 +252,14 @@ def torch_distribution(policy: ActorCriticPolicy, inputs: Sequence[th.Tensor]) -
     :param inputs: As returned by :func:`distribution_inputs`
     :return: The torch distribution(s)
     """
-    return policy.action_dist.proba_distribution(*inputs).distribution
+    return held_distribution(policy.action_dist.proba_distribution(*inputs))
+
+
+def held_distribution(distribution: Any) -> th.distributions.Distribution | list:
+    """:return: the torch distribution(s) an SB3 (or sb3-contrib) ``Distribution`` holds now"""
+    # sb3-contrib's MaskableMultiCategoricalDistribution holds its list as ``distributions`` (its ``distribution`` is None)
+    parts = getattr(distribution, "distributions", None)
+    return distribution.distribution if parts is None else parts
 
 
 def kl_per_state(old: th.distributions.Distribution | list, new: th.distributions.Distribution | list) -> th.Tensor:

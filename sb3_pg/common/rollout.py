@@ -20,7 +20,7 @@ from stable_baselines3.common.type_aliases import PyTorchObs
 from stable_baselines3.common.utils import obs_as_tensor
 from torch import nn
 
-from sb3_pg.common.policy_parts import ActorModule, critic_values, distribution_inputs
+from sb3_pg.common.policy_parts import ActorModule, actor_module, critic_values, distribution_inputs
 
 
 def _hooked(module: nn.Module) -> bool:
@@ -75,12 +75,13 @@ class ActionSampler:
     squashed Gaussians, MultiCategorical, Bernoulli) sample through SB3's own distribution.
     SB3's default MLP actor runs as a :class:`PlainMlpActor`.
 
-    :param policy: The actor-critic policy
+    :param policy: The actor-critic policy; the sampler reads what the policy's actor module
+        reads (:func:`~sb3_pg.common.policy_parts.actor_module`: observations, with their masks for a maskable policy)
     """
 
     def __init__(self, policy: ActorCriticPolicy):
         self.policy = policy
-        self.actor: ActorModule | PlainMlpActor = PlainMlpActor(policy) if PlainMlpActor.applies(policy) else ActorModule(policy)
+        self.actor: ActorModule | PlainMlpActor = PlainMlpActor(policy) if PlainMlpActor.applies(policy) else actor_module(policy)
         distribution = policy.action_dist
         # Exact types: subclasses (gSDE's squashed variants) sample differently
         if type(distribution) is DiagGaussianDistribution and not policy.squash_output:
@@ -129,7 +130,8 @@ def env_actions(policy: ActorCriticPolicy, action_space: spaces.Space, actions: 
     return actions
 
 
-def add_transition(buffer: RolloutBuffer, obs: Any, action: np.ndarray, reward: np.ndarray, episode_start: np.ndarray) -> None:
+def add_transition(buffer: RolloutBuffer, obs: Any, action: np.ndarray, reward: np.ndarray, episode_start: np.ndarray,
+                   extras: dict[str, np.ndarray] | None = None) -> None:
     """
     ``buffer.add`` without the per-step value and log-probability (filled in batch afterwards):
     the same arrays, written in place, without SB3's per-step tensor copies.
@@ -139,6 +141,8 @@ def add_transition(buffer: RolloutBuffer, obs: Any, action: np.ndarray, reward: 
     :param action: Actions of all envs
     :param reward: Rewards of all envs
     :param episode_start: Whether each env's observation starts an episode
+    :param extras: More per-transition arrays of the buffer, by attribute name (a maskable
+        buffer's ``action_masks``)
     """
     pos = buffer.pos
     if isinstance(buffer, DictRolloutBuffer):
@@ -149,6 +153,9 @@ def add_transition(buffer: RolloutBuffer, obs: Any, action: np.ndarray, reward: 
     buffer.actions[pos] = np.reshape(action, buffer.actions.shape[1:])
     buffer.rewards[pos] = reward
     buffer.episode_starts[pos] = episode_start
+    for name, value in (extras or {}).items():
+        storage = getattr(buffer, name)
+        storage[pos] = np.reshape(value, storage.shape[1:])
     buffer.pos += 1
     if buffer.pos == buffer.buffer_size:
         buffer.full = True
@@ -193,7 +200,26 @@ def fill_values_and_log_probs(policy: ActorCriticPolicy, buffer: RolloutBuffer, 
     :param buffer: A full rollout buffer (``buffer.full``), not yet flattened by ``get()``
     :param action_space: The env's action space
     """
-    n_steps, n_envs = buffer.buffer_size, buffer.n_envs
+    obs_tensor, actions, time = buffer_tensors(policy, buffer, action_space)
+    if time is not None:
+        values = critic_values(policy, obs_tensor, time)
+        log_probs = policy.action_dist.proba_distribution(*distribution_inputs(policy, obs_tensor)).log_prob(actions)
+    else:
+        values, log_probs, _ = policy.evaluate_actions(obs_tensor, actions)
+    write_values_and_log_probs(buffer, values, log_probs)
+
+
+def buffer_tensors(
+    policy: ActorCriticPolicy, buffer: RolloutBuffer, action_space: spaces.Space
+) -> tuple[PyTorchObs, th.Tensor, th.Tensor | None]:
+    """
+    :param policy: The policy that collected the buffer
+    :param buffer: A full rollout buffer, not yet flattened by ``get()``
+    :param action_space: The env's action space
+    :return: its observations and actions as training reads them, flat, and each
+        observation's ``t / T`` where the buffer stores it (else ``None``)
+    """
+    n_steps = buffer.buffer_size
     if isinstance(buffer, DictRolloutBuffer):
         obs: Any = {key: _flat(value, n_steps) for key, value in buffer.observations.items()}
     else:
@@ -202,12 +228,14 @@ def fill_values_and_log_probs(policy: ActorCriticPolicy, buffer: RolloutBuffer, 
     actions = th.as_tensor(_flat(buffer.actions, n_steps).astype(np.float32, copy=False), device=policy.device)
     if isinstance(action_space, spaces.Discrete):
         actions = actions.long().flatten()
-    obs_tensor = obs_as_tensor(obs, policy.device)
+    time = None
     if getattr(buffer, "time_feature", False):
         time = th.as_tensor(buffer.time_features[:n_steps].reshape(-1), device=policy.device)  # type: ignore[attr-defined]
-        values = critic_values(policy, obs_tensor, time)
-        log_probs = policy.action_dist.proba_distribution(*distribution_inputs(policy, obs_tensor)).log_prob(actions)
-    else:
-        values, log_probs, _ = policy.evaluate_actions(obs_tensor, actions)
+    return obs_as_tensor(obs, policy.device), actions, time
+
+
+def write_values_and_log_probs(buffer: RolloutBuffer, values: th.Tensor, log_probs: th.Tensor) -> None:
+    """Store a whole buffer's values and log-probabilities (flat, in the buffer's order)."""
+    n_steps, n_envs = buffer.buffer_size, buffer.n_envs
     buffer.values[:] = values.reshape(n_steps, n_envs).cpu().numpy()
     buffer.log_probs[:] = log_probs.reshape(n_steps, n_envs).cpu().numpy()

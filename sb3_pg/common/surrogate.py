@@ -14,7 +14,7 @@ from stable_baselines3.common.type_aliases import PyTorchObs, RolloutBufferSampl
 from torch import nn
 
 from sb3_pg.common.flat import flat_grad
-from sb3_pg.common.policy_parts import actor_parameters, distribution_inputs, kl_per_state, torch_distribution
+from sb3_pg.common.policy_parts import actor_parameters, distribution_inputs, held_distribution, kl_per_state, torch_distribution
 
 
 @dataclass
@@ -83,5 +83,5 @@ def surrogate_and_kl(policy: ActorCriticPolicy, batch: PolicyBatch) -> tuple[flo
     distribution = policy.action_dist.proba_distribution(*inputs)
     ratio = th.exp(distribution.log_prob(batch.actions) - batch.old_log_prob)
     gain = ((ratio - 1.0) * batch.advantages).mean()
-    kl = kl_per_state(batch.old_distribution, distribution.distribution).mean()
+    kl = kl_per_state(batch.old_distribution, held_distribution(distribution)).mean()
     return gain.item(), kl.item()

@@ -43,7 +43,7 @@ from typing import Any
 
 import numpy as np
 
-from sb3_pg.zoo import run_records, statistics
+from sb3_pg.zoo import MASKABLE_ALGOS, run_records, statistics
 from sb3_pg.zoo.checkpoints import POINTER as CHECKPOINT_POINTER
 from sb3_pg.zoo.config import EXPERIMENTS, UsageError
 from sb3_pg.zoo.tianshou_peer import PEER_ALGOS
@@ -221,7 +221,6 @@ def evaluate_run(out: Path, spec: Spec, seed: int, n_episodes: int) -> dict:
     import yaml
     from rl_zoo3.utils import ALGOS
     from stable_baselines3.common.env_util import make_vec_env
-    from stable_baselines3.common.evaluation import evaluate_policy
     from stable_baselines3.common.vec_env import VecNormalize
 
     from sb3_pg.zoo import register
@@ -238,8 +237,16 @@ def evaluate_run(out: Path, spec: Spec, seed: int, n_episodes: int) -> dict:
         env = VecNormalize.load(str(stats), env)
         env.training, env.norm_reward = False, False
     model = ALGOS[spec.algo].load(model_path, device="cpu")
-    episode_returns, episode_lengths = evaluate_policy(model, env, n_eval_episodes=n_episodes, deterministic=True,
-                                                       return_episode_rewards=True)
+    if spec.algo in MASKABLE_ALGOS:  # among the valid actions, as it trained
+        from sb3_contrib.common.maskable.evaluation import evaluate_policy as evaluate_masked
+
+        evaluated = evaluate_masked(model, env, n_eval_episodes=n_episodes, deterministic=True,  # type: ignore[arg-type]
+                                    return_episode_rewards=True)
+    else:
+        from stable_baselines3.common.evaluation import evaluate_policy
+
+        evaluated = evaluate_policy(model, env, n_eval_episodes=n_episodes, deterministic=True, return_episode_rewards=True)
+    episode_returns, episode_lengths = evaluated
     env.close()
     return _write_evaluation(path, n_episodes, episode_returns, episode_lengths)
 

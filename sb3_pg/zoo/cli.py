@@ -19,11 +19,14 @@ prints one line naming the problem and exits with status 2, before anything is w
 """
 
 import argparse
+import contextlib
 import importlib
 import runpy
 import sys
-from collections.abc import Callable
+import types
+from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import Any
 
 from sb3_pg.zoo.config import EXPERIMENTS, UsageError, closest, experiment
 
@@ -63,7 +66,8 @@ def _check_algo(algo: str | None) -> None:
     from rl_zoo3.utils import ALGOS
 
     if algo is not None and algo not in ALGOS:
-        raise UsageError(f"unknown algorithm {algo!r}{closest(algo, list(ALGOS))}; ours are sb3pg_vpg, sb3pg_npg, sb3pg_trpo")
+        raise UsageError(f"unknown algorithm {algo!r}{closest(algo, list(ALGOS))}; ours are sb3pg_vpg, sb3pg_npg, sb3pg_trpo "
+                         "and their maskable sb3pg_vpg_mask, sb3pg_npg_mask, sb3pg_trpo_mask")
 
 
 def _check_env(env_id: str, gym_packages: list[str]) -> None:
@@ -142,8 +146,56 @@ def _model_path_or_usage_error(get_model_path: Callable[..., tuple[str, str, str
     return lookup
 
 
+class MaskedPlayer:
+    """
+    What ``enjoy`` plays for a maskable algorithm: the loaded model, whose ``predict`` (called by
+    rl_zoo3 without masks) is given the env's ``action_masks()`` at every step.
+
+    :param model: The loaded model
+    :param env: The env enjoy steps
+    """
+
+    def __init__(self, model: Any, env: Any):
+        self.model, self.env = model, env
+
+    def predict(self, observation: Any, state: Any = None, episode_start: Any = None, deterministic: bool = False) -> Any:
+        from sb3_contrib.common.maskable.utils import get_action_masks
+
+        return self.model.predict(observation, state, episode_start, deterministic, action_masks=get_action_masks(self.env))
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.model, name)
+
+
+@contextlib.contextmanager
+def _masked_play(algo: str | None) -> Iterator[None]:
+    """While open, rl_zoo3's ``enjoy`` plays a maskable ``algo`` with the env's masks (:class:`MaskedPlayer`)."""
+    from sb3_pg.zoo import MASKABLE_ALGOS
+
+    if algo not in MASKABLE_ALGOS:
+        yield
+        return
+    import rl_zoo3.enjoy
+
+    envs: list[Any] = []
+    algo_class = rl_zoo3.enjoy.ALGOS[algo]
+    create_test_env = rl_zoo3.enjoy.create_test_env
+
+    def create_and_keep(*args: Any, **kwargs: Any) -> Any:
+        envs.append(create_test_env(*args, **kwargs))
+        return envs[-1]
+
+    loader = types.SimpleNamespace(load=lambda *args, **kwargs: MaskedPlayer(algo_class.load(*args, **kwargs), envs[-1]))
+    # enjoy looks both names up in its module when it runs: they are the hook
+    rl_zoo3.enjoy.create_test_env, rl_zoo3.enjoy.ALGOS[algo] = create_and_keep, loader  # type: ignore[assignment]
+    try:
+        yield
+    finally:
+        rl_zoo3.enjoy.create_test_env, rl_zoo3.enjoy.ALGOS[algo] = create_test_env, algo_class
+
+
 def enjoy(argv: list[str]) -> None:
-    """rl_zoo3's ``enjoy``: load a trained agent from the log folder and run it."""
+    """rl_zoo3's ``enjoy``: load a trained agent from the log folder and run it (a maskable one with the env's masks)."""
     import rl_zoo3.enjoy
 
     known, _ = _pre_parser().parse_known_args(argv)
@@ -152,15 +204,21 @@ def enjoy(argv: list[str]) -> None:
     original = rl_zoo3.enjoy.get_model_path
     rl_zoo3.enjoy.get_model_path = _model_path_or_usage_error(original)
     try:
-        _run_with_argv("enjoy", argv, rl_zoo3.enjoy.enjoy)
+        with _masked_play(known.algo):
+            _run_with_argv("enjoy", argv, rl_zoo3.enjoy.enjoy)
     finally:
         rl_zoo3.enjoy.get_model_path = original
 
 
 def _module_command(module: str) -> Callable[[list[str]], None]:
     def command(argv: list[str]) -> None:
+        from sb3_pg.zoo import MASKABLE_ALGOS
+
         known, _ = _pre_parser().parse_known_args(argv)
         _check_algo(known.algo)
+        if known.algo in MASKABLE_ALGOS:
+            raise UsageError(f"{module} predicts without the env's action masks, and {known.algo} needs them: "
+                             f"play it with `sb3-pg enjoy --algo {known.algo}`")
         _run_with_argv(module, argv, lambda: runpy.run_module(module, run_name="__main__"))
 
     return command

@@ -1,19 +1,24 @@
 """rl_zoo3's ExperimentManager, with our default YAMLs and bad input turned into a clean UsageError."""
 
+import contextlib
 import shutil
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any, ClassVar
 
+import rl_zoo3.exp_manager
 from gymnasium.error import DependencyNotInstalled
+from rl_zoo3.callbacks import TrialEvalCallback
 from rl_zoo3.exp_manager import ExperimentManager
 from rl_zoo3.utils import ALGOS
+from sb3_contrib.common.maskable.callbacks import MaskableEvalCallback
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import ProgressBarCallback
 from stable_baselines3.common.logger import KVWriter, make_output_format
 
 from sb3_pg.common.arguments import InvalidArgumentError, InvalidArgumentTypeError
-from sb3_pg.zoo import ZOO_ALGOS
+from sb3_pg.zoo import CONTRIB_ALGOS, MASKABLE_ALGOS, ZOO_ALGOS
 from sb3_pg.zoo.checkpoints import (
     AppendingCSVOutputFormat,
     CheckpointState,
@@ -31,12 +36,37 @@ from sb3_pg.zoo.config import UsageError, check_hyperparameters, default_config
 BAD_INPUT = (UsageError, InvalidArgumentError, InvalidArgumentTypeError, DependencyNotInstalled)
 
 
+class MaskableTrialEvalCallback(TrialEvalCallback, MaskableEvalCallback):
+    """rl_zoo3's Optuna evaluation callback, evaluating with the env's action masks (sb3-contrib's ``MaskableEvalCallback``)."""
+
+
+@contextlib.contextmanager
+def masked_evaluation(algo: str) -> Iterator[None]:
+    """
+    While it is open, rl_zoo3's manager builds sb3-contrib's ``MaskableEvalCallback`` (and its
+    Optuna variant) for a maskable ``algo``: SB3's ``EvalCallback`` would predict without the
+    masks and send invalid actions to the eval env. rl_zoo3 has no hook for the class: the
+    module-level names it looks up are the hook.
+    """
+    if algo not in MASKABLE_ALGOS:
+        yield
+        return
+    module = rl_zoo3.exp_manager
+    saved = module.EvalCallback, module.TrialEvalCallback
+    module.EvalCallback, module.TrialEvalCallback = MaskableEvalCallback, MaskableTrialEvalCallback  # type: ignore[misc]
+    try:
+        yield
+    finally:
+        module.EvalCallback, module.TrialEvalCallback = saved  # type: ignore[misc]
+
+
 class SB3PGExperimentManager(ExperimentManager):
     """
-    rl_zoo3's experiment manager with three differences:
+    rl_zoo3's experiment manager with four differences:
 
-    - our algorithms read ``zoo_hyperparams/<algo>.yml`` when no ``-conf`` is given (rl_zoo3
-      would look inside its own package);
+    - our algorithms (and ``ppo_mask``) read ``zoo_hyperparams/<algo>.yml`` when no ``-conf`` is
+      given (rl_zoo3 would look inside its own package);
+    - a maskable algorithm is evaluated with the env's masks (:func:`masked_evaluation`);
     - every hyperparameter key, from the YAML, ``-params`` or an Optuna trial, is checked against
       the algorithm's arguments before anything is built;
     - an error while setting up removes the run folder it had started; bad input (an argument
@@ -56,7 +86,7 @@ class SB3PGExperimentManager(ExperimentManager):
 
     def __init__(self, args, algo: str, env_id: str, *positional, config: str | None = None,
                  progress_csv: bool | None = None, checkpoint_freq: int | None = None, **kwargs):
-        if config is None and algo in ZOO_ALGOS:
+        if config is None and (algo in ZOO_ALGOS or algo in CONTRIB_ALGOS):
             config = str(default_config(algo))
         kwargs["config"] = config
         super().__init__(args, algo, env_id, *positional, **kwargs)
@@ -118,6 +148,14 @@ class SB3PGExperimentManager(ExperimentManager):
         # The final model is saved: the run needs its checkpoint no more
         if self.checkpoint_freq:
             remove_checkpoint(Path(self.save_path))
+
+    def create_callbacks(self):
+        with masked_evaluation(self.algo):
+            super().create_callbacks()
+
+    def objective(self, trial: Any) -> float:
+        with masked_evaluation(self.algo):
+            return super().objective(trial)
 
     def setup_experiment(self):
         if self.resumed is not None:

@@ -36,6 +36,7 @@ KEPT_COLUMNS = (
     "time/iterations", "time/total_timesteps", "time/time_elapsed", "time/fps", "rollout/ep_rew_mean",
     "train/entropy", "train/explained_variance", "train/kl_divergence", "train/kl_divergence_loss",
     "train/improvement_ratio", "train/std", "train/line_search_success", "train/is_line_search_success",
+    "rollout/invalid_action_share", "rollout/invalid_actions",
 )
 SUFFIX = ".runs.gz"
 #: One writer at a time per process (the benchmark's runs finish in threads of one driver), and per

@@ -1,0 +1,155 @@
+"""
+The masking benchmark's tasks, registered with gymnasium by :func:`register_masked_envs` (which
+:func:`sb3_pg.zoo.register` calls), and :class:`InvalidActionCounter`, which tells every step
+whether the action it received was valid.
+
+- ``InvalidActionDiscrete-v0``: sb3-contrib's ``InvalidActionEnvDiscrete`` (40 actions, 30 of them
+  invalid at each step, drawn anew; reward 1 for naming the state, 100 steps);
+- ``InvalidActionMultiDiscrete-v0``: sb3-contrib's ``InvalidActionEnvMultiDiscrete`` (``[5, 5, 5]``,
+  9 of the 15 choices invalid at each step; reward 1 for the whole action right);
+- ``TicTacToe-v0``: :class:`TicTacToeEnv` against a player that wins where it can, blocks where it
+  must and plays at random otherwise; the occupied cells are invalid.
+"""
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+#: The ids :func:`register_masked_envs` registers
+MASKED_TASKS = ("InvalidActionDiscrete-v0", "InvalidActionMultiDiscrete-v0", "TicTacToe-v0")
+#: Rows, columns and diagonals of the 3x3 board
+LINES = [(0, 1, 2), (3, 4, 5), (6, 7, 8), (0, 3, 6), (1, 4, 7), (2, 5, 8), (0, 4, 8), (2, 4, 6)]
+
+
+def action_is_valid(action_space: spaces.Space, masks: np.ndarray, action: Any) -> bool:
+    """
+    :param action_space: A ``Discrete``, ``MultiDiscrete`` or ``MultiBinary`` space
+    :param masks: The env's flat action masks (sb3-contrib's layout: each sub-action's choices in turn)
+    :param action: The action sent to the env
+    :return: whether every sub-action's choice is valid under ``masks``
+    """
+    masks = np.asarray(masks, dtype=bool).reshape(-1)
+    values = np.atleast_1d(np.asarray(action)).astype(int).reshape(-1)
+    if isinstance(action_space, spaces.Discrete):
+        sizes = [int(action_space.n)]
+        values = values - int(action_space.start)
+    elif isinstance(action_space, spaces.MultiDiscrete):
+        sizes = [int(n) for n in np.asarray(action_space.nvec).reshape(-1)]
+    else:
+        sizes = [2] * int(np.prod(action_space.shape or ()))
+    offsets = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(int)
+    return all(0 <= v < s and masks[o + v] for v, s, o in zip(values, sizes, offsets, strict=True))
+
+
+class InvalidActionCounter(gym.Wrapper):
+    """
+    Before each step, checks the action against the env's ``action_masks()`` and puts
+    ``info["invalid_action"]`` (``True`` or ``False``) in the step's info, for
+    :class:`~sb3_pg.common.callbacks.InvalidActionShare` to count. Where the env itself ends the
+    episode on an invalid action (TicTacToe), the flag says why.
+
+    :param env: An env with an ``action_masks()`` method
+    """
+
+    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
+        valid = action_is_valid(self.action_space, self.env.get_wrapper_attr("action_masks")(), action)
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        return obs, float(reward), terminated, truncated, {**info, "invalid_action": not valid}
+
+
+class TicTacToeEnv(gym.Env):
+    """
+    Tic-tac-toe as the first player (X) against a fixed opponent (O). Observation: two 3x3 planes,
+    the agent's marks then the opponent's (18 numbers in {0, 1}); action: the cell, 0-8, row by row;
+    ``action_masks()``: the empty cells. Reward +1 for a win, -1 for a loss, 0 for a draw. An
+    occupied cell (only an unmasked agent plays one) loses at once: reward -1, episode over.
+
+    :param opponent: ``"heuristic"``: wins where it can, else blocks the agent's winning cell,
+        else a random empty cell; ``"random"``: a random empty cell
+    """
+
+    def __init__(self, opponent: str = "heuristic"):
+        if opponent not in ("heuristic", "random"):
+            raise ValueError(f"opponent must be 'heuristic' or 'random', got {opponent!r}")
+        self.opponent = opponent
+        self.observation_space = spaces.Box(0.0, 1.0, (18,), dtype=np.float32)
+        self.action_space = spaces.Discrete(9)
+        # 1: the agent's mark, -1: the opponent's, 0: empty
+        self.board = np.zeros(9, dtype=np.int8)
+
+    def action_masks(self) -> np.ndarray:
+        return self.board == 0
+
+    def _obs(self) -> np.ndarray:
+        return np.concatenate([self.board == 1, self.board == -1]).astype(np.float32)
+
+    def _wins(self, mark: int) -> bool:
+        return any(all(self.board[i] == mark for i in line) for line in LINES)
+
+    def _winning_cell(self, mark: int) -> int | None:
+        """:return: an empty cell that completes a line of ``mark``, if there is one"""
+        for line in LINES:
+            values = self.board[list(line)]
+            if np.sum(values == mark) == 2 and np.sum(values == 0) == 1:
+                return int(line[int(np.flatnonzero(values == 0)[0])])
+        return None
+
+    def _opponent_cell(self) -> int:
+        if self.opponent == "heuristic":
+            for mark in (-1, 1):  # win, else block
+                cell = self._winning_cell(mark)
+                if cell is not None:
+                    return cell
+        return int(self.np_random.choice(np.flatnonzero(self.board == 0)))
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+        super().reset(seed=seed)
+        self.board[:] = 0
+        return self._obs(), {}
+
+    def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        cell = int(action)
+        if self.board[cell] != 0:
+            return self._obs(), -1.0, True, False, {"result": "invalid"}
+        self.board[cell] = 1
+        if self._wins(1):
+            return self._obs(), 1.0, True, False, {"result": "win"}
+        if not (self.board == 0).any():
+            return self._obs(), 0.0, True, False, {"result": "draw"}
+        self.board[self._opponent_cell()] = -1
+        if self._wins(-1):
+            return self._obs(), -1.0, True, False, {"result": "loss"}
+        if not (self.board == 0).any():
+            return self._obs(), 0.0, True, False, {"result": "draw"}
+        return self._obs(), 0.0, False, False, {}
+
+
+def make_invalid_action_discrete() -> gym.Env:
+    from sb3_contrib.common.envs import InvalidActionEnvDiscrete
+
+    return InvalidActionCounter(InvalidActionEnvDiscrete(dim=40, n_invalid_actions=30))
+
+
+def make_invalid_action_multidiscrete() -> gym.Env:
+    from sb3_contrib.common.envs import InvalidActionEnvMultiDiscrete
+
+    return InvalidActionCounter(InvalidActionEnvMultiDiscrete(dims=[5, 5, 5], n_invalid_actions=9))
+
+
+def make_tictactoe(opponent: str = "heuristic") -> gym.Env:
+    return InvalidActionCounter(TicTacToeEnv(opponent))
+
+
+def register_masked_envs() -> None:
+    """Register the three tasks with gymnasium (each wrapped in :class:`InvalidActionCounter`); again is a no-op."""
+    # Entry points by name: subprocess vector envs import them there
+    entries = {
+        "InvalidActionDiscrete-v0": f"{__name__}:make_invalid_action_discrete",
+        "InvalidActionMultiDiscrete-v0": f"{__name__}:make_invalid_action_multidiscrete",
+        "TicTacToe-v0": f"{__name__}:make_tictactoe",
+    }
+    for env_id, entry_point in entries.items():
+        if env_id not in gym.registry:
+            gym.register(env_id, entry_point=entry_point)
