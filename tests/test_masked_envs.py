@@ -1,0 +1,94 @@
+"""The masking benchmark's tasks and the count of invalid actions: TicTacToe's rules, the validity flag, the logged share."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium import spaces
+
+from sb3_pg import TRPO, MaskableTRPO
+from sb3_pg.common.callbacks import InvalidActionShare
+from sb3_pg.zoo import register
+from sb3_pg.zoo.masked_envs import MASKED_TASKS, InvalidActionCounter, TicTacToeEnv, action_is_valid
+from tests.helpers import recording_logger
+
+
+def _board(env, marks):
+    env.reset(seed=0)
+    env.board[:] = np.array(marks, dtype=np.int8)
+
+
+def test_tictactoe_opponent_wins_where_it_can_else_blocks():
+    env = TicTacToeEnv()
+    # O (-1) has 3 and 4: it completes the middle row at 5 rather than block X's 0-1-2
+    _board(env, [1, 1, 0, -1, -1, 0, 0, 0, 1])
+    assert env._opponent_cell() == 5
+    # X threatens 0-1-2; O has no win: it blocks at 2
+    _board(env, [1, 1, 0, -1, 0, 0, 0, 0, 0])
+    assert env._opponent_cell() == 2
+
+
+def test_tictactoe_rules_rewards_and_masks():
+    env = TicTacToeEnv(opponent="random")
+    obs, _ = env.reset(seed=3)
+    assert obs.shape == (18,) and not obs.any() and env.action_masks().all()
+    obs, reward, terminated, _, _ = env.step(4)
+    assert reward == 0 and not terminated
+    assert obs[4] == 1 and obs[9:].sum() == 1 and env.action_masks().sum() == 7 and not env.action_masks()[4]
+    # Playing an occupied cell loses at once
+    occupied = int(np.flatnonzero(~env.action_masks())[1])
+    _, reward, terminated, _, info = env.step(occupied)
+    assert (reward, terminated, info["result"]) == (-1.0, True, "invalid")
+    # A win: X completes the top row
+    _board(env, [1, 1, 0, -1, -1, 0, 0, 0, 0])
+    _, reward, terminated, _, info = env.step(2)
+    assert (reward, terminated, info["result"]) == (1.0, True, "win")
+    with pytest.raises(ValueError, match="opponent"):
+        TicTacToeEnv(opponent="perfect")
+
+
+def test_validity_against_the_board_and_sb3_contribs_mask_layout():
+    multi = spaces.MultiDiscrete([3, 2])
+    masks = np.array([True, False, True, False, True])
+    assert action_is_valid(multi, masks, [0, 1]) and action_is_valid(multi, masks, [2, 1])
+    assert not action_is_valid(multi, masks, [1, 1]) and not action_is_valid(multi, masks, [0, 0])
+    binary = spaces.MultiBinary(2)
+    binary_masks = [False, True, True, False]  # bit 0 must be 1, bit 1 must be 0
+    assert action_is_valid(binary, binary_masks, [1, 0]) and not action_is_valid(binary, binary_masks, [0, 0])
+    # The counter's flag is "the cell was occupied", on random play
+    env = InvalidActionCounter(TicTacToeEnv(opponent="random"))
+    rng = np.random.default_rng(0)
+    flags = []
+    env.reset(seed=1)
+    for _ in range(300):
+        cell = int(rng.integers(9))
+        occupied = env.unwrapped.board[cell] != 0
+        _, _, terminated, _, info = env.step(cell)
+        assert info["invalid_action"] == occupied
+        flags.append(occupied)
+        if terminated:
+            env.reset()
+    assert any(flags) and not all(flags)
+
+
+def test_registered_tasks_count_invalid_actions():
+    register()
+    for env_id in MASKED_TASKS:
+        env = gym.make(env_id)
+        env.reset(seed=0)
+        _, _, _, _, info = env.step(env.action_space.sample())
+        assert "invalid_action" in info, env_id
+        assert hasattr(env.unwrapped, "action_masks")
+
+
+@pytest.mark.parametrize("algo, expect_invalid", [(TRPO, True), (MaskableTRPO, False)])
+def test_invalid_action_share_is_logged(algo, expect_invalid):
+    register()
+    logger, output = recording_logger()
+    model = algo("MlpPolicy", "TicTacToe-v0", n_steps=128, seed=0)
+    model.set_logger(logger)
+    callback = InvalidActionShare()
+    model.learn(256, callback=callback)
+    shares = [row["rollout/invalid_action_share"] for row in output.rows if "rollout/invalid_action_share" in row]
+    assert len(shares) == 2 and callback.n_actions == 256
+    assert shares[-1] == pytest.approx(callback.n_invalid / 256)
+    assert (callback.n_invalid > 0) == expect_invalid
