@@ -34,9 +34,11 @@ from sb3_pg.common.masking import (
     MaskedObservations,
     fill_masked_values_and_log_probs,
     mask_size,
+    masked_action_sampler,
     masked_observations,
 )
 from sb3_pg.common.policy_gradient import PolicyGradientBase
+from sb3_pg.common.rollout import ActionSampler
 from sb3_pg.common.surrogate import PolicyBatch
 from sb3_pg.npg import NPG
 from sb3_pg.trpo import TRPO
@@ -100,6 +102,9 @@ class MaskableMixin(PolicyGradientBase):
     def _actor_input(self, env: VecEnv, obs_tensor: PyTorchObs) -> tuple[MaskedObservations, dict[str, np.ndarray]]:
         masks = self._env_action_masks(env)
         return masked_observations(obs_tensor, masks), {"action_masks": masks}
+
+    def _action_sampler(self) -> ActionSampler:
+        return masked_action_sampler(self.policy)  # type: ignore[arg-type]
 
     def _policy_actions(self, actor_input: MaskedObservations) -> np.ndarray:
         with th.no_grad():

@@ -121,6 +121,17 @@ sb3-pg benchmark --out $B/mujoco --n-jobs $JOBS --seeds 0 1 2 3 4 --x-axis times
 # Training FPS, ours against Tianshou's TRPO, in turn in one command (the other runs paused)
 python scripts/fps_vs_tianshou.py Hopper-v5 --steps 102400 --rounds 3 --out $B/fps_vs_tianshou
 
+# Invalid-action masking (issue 21): the three maskable algorithms, sb3-contrib's MaskablePPO and our
+# unmasked TRPO on the three masked tasks, their default entries (100k steps), 5 seeds; the tables of
+# docs/benchmarks.md from the records, and the FPS of MaskableTRPO against MaskablePPO in turn
+MASKED=(TicTacToe-v0 InvalidActionDiscrete-v0 InvalidActionMultiDiscrete-v0)
+MASK_RUNS=()
+for t in "${MASKED[@]}"; do for a in sb3pg_trpo_mask ppo_mask sb3pg_trpo sb3pg_npg_mask sb3pg_vpg_mask; do MASK_RUNS+=("$a:$t"); done; done
+sb3-pg benchmark --out $B/masking --n-jobs $JOBS --seeds 0 1 2 3 4 --x-axis timesteps --eval-episodes 50 --runs "${MASK_RUNS[@]}"
+python scripts/masking_tables.py
+python scripts/fps_masked.py TicTacToe-v0 --steps 40960 --rounds 3 --out $B/fps_masked
+python scripts/fps_masked.py InvalidActionDiscrete-v0 --steps 40960 --rounds 3 --out $B/fps_masked
+
 # Thesis Tables 4.2 and 4.3: TRPO on LunarLanderContinuous, 500 iterations of 10000 steps:
 # Mlp:100-50-25:elu with delta 0.001 (gamma 0.98, lambda 0.99) vs Mlp:32:elu with delta 0.01; 2 seeds
 sb3-pg benchmark --out $B/lunarlander --n-jobs $JOBS --seeds 0 1 --per-seed --runs table4.3-lunarlander table4.2-lunarlander

@@ -27,11 +27,12 @@ def _last_fps(progress: Path) -> tuple[float, int]:
     return float(rows[-1]["time/fps"]), int(float(rows[-1]["time/total_timesteps"]))
 
 
-def ours(env_id: str, steps: int, seed: int, folder: Path) -> tuple[float, int]:
-    subprocess.run([sys.executable, "-m", "sb3_pg", "train", "--algo", "sb3pg_trpo", "--env", env_id, "-n", str(steps),
+def ours(env_id: str, steps: int, seed: int, folder: Path, algo: str = "sb3pg_trpo") -> tuple[float, int]:
+    """:return: the FPS and timesteps of ``sb3-pg train --algo algo`` (its default entry for ``env_id``)"""
+    subprocess.run([sys.executable, "-m", "sb3_pg", "train", "--algo", algo, "--env", env_id, "-n", str(steps),
                     "--seed", str(seed), "-f", str(folder), "--eval-freq", "-1", "--num-threads", "1", "--progress-csv",
                     "--verbose", "0"], check=True, capture_output=True)
-    (progress,) = folder.glob("sb3pg_trpo/*/progress.csv")
+    (progress,) = folder.glob(f"{algo}/*/progress.csv")
     return _last_fps(progress)
 
 

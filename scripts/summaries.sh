@@ -93,3 +93,9 @@ $S --out $P/table3.1
 $S --out $P/fig3.2_cartpole
 $S --out $P/fig4.3_cartpole
 $S --out $P/fig2.4_cartpole --per-seed
+# Invalid-action masking: MaskableTRPO against MaskablePPO and against the unmasked TRPO, then its tables
+$S --out $B/masking --x-axis timesteps \
+  --compare sb3pg_trpo_mask:TicTacToe-v0 ppo_mask:TicTacToe-v0 --compare sb3pg_trpo_mask:TicTacToe-v0 sb3pg_trpo:TicTacToe-v0 \
+  --compare sb3pg_trpo_mask:InvalidActionDiscrete-v0 ppo_mask:InvalidActionDiscrete-v0 \
+  --compare sb3pg_trpo_mask:InvalidActionMultiDiscrete-v0 ppo_mask:InvalidActionMultiDiscrete-v0
+python scripts/masking_tables.py > $B/masking/tables.md

@@ -195,11 +195,13 @@ def test_one_masked_trpo_update_equals_a_hand_assembled_update():
     th.testing.assert_close(flat_parameters(params), expected, atol=2e-5, rtol=1e-3)
 
 
-def test_batched_rollout_gives_the_batch_of_sb3_contribs_per_step_rollout():
-    # The same random numbers: actions, masks, values and log-probabilities agree
+@pytest.mark.parametrize("kind", ["discrete", "multidiscrete"])
+def test_batched_rollout_gives_the_batch_of_sb3_contribs_per_step_rollout(kind):
+    # The same random numbers: actions, masks, values and log-probabilities agree (Discrete: the
+    # fast path, masked logits sampled as torch's Categorical; MultiDiscrete: sb3-contrib's distribution)
     buffers = []
     for batched in (True, False):
-        model = _tiny(MaskableTRPO, _vec_env("multidiscrete"), batched_rollout=batched)
+        model = _tiny(MaskableTRPO, _vec_env(kind), batched_rollout=batched)
         collect_one_rollout(model)
         buffers.append(model.rollout_buffer)
     ours, theirs = buffers

@@ -74,6 +74,10 @@ class CriticAfterSteps(OnPolicyAlgorithm):
         """
         return obs_tensor, {}
 
+    def _action_sampler(self) -> ActionSampler:
+        """:return: what samples each step's actions from :meth:`_actor_input`'s output, with the actor alone"""
+        return ActionSampler(self.policy)
+
     def _policy_actions(self, actor_input: Any) -> np.ndarray:
         """:return: ``policy(obs)``'s actions (SB3's per-step forward pass) for this step's actor input"""
         with th.no_grad():
@@ -110,7 +114,7 @@ class BatchedRolloutMixin(CriticAfterSteps):
         if self.use_sde:
             self.policy.reset_noise(env.num_envs)
         callback.on_rollout_start()
-        sampler = ActionSampler(self.policy)
+        sampler = self._action_sampler()
         # Computed for the whole batch after the last step
         values = log_probs = None
         # (buffer row, env index, terminal observation, its step in the episode) of each episode cut by a time limit
@@ -222,7 +226,7 @@ class EpisodeBatchMixin(CriticAfterSteps):
         if self.use_sde:
             self.policy.reset_noise(n_envs)
         callback.on_rollout_start()
-        sampler = ActionSampler(self.policy)
+        sampler = self._action_sampler()
 
         active = np.arange(n_envs) < self.batch_episodes
         n_started = int(active.sum())

@@ -17,12 +17,20 @@ import numpy as np
 import torch as th
 from gymnasium import spaces
 from sb3_contrib.common.maskable.buffers import MaskableDictRolloutBuffer, MaskableRolloutBuffer
+from sb3_contrib.common.maskable.distributions import MaskableCategoricalDistribution
 from sb3_contrib.common.maskable.policies import MaskableActorCriticPolicy
 from stable_baselines3.common.buffers import RolloutBuffer
 from stable_baselines3.common.type_aliases import PyTorchObs
 
-from sb3_pg.common.policy_parts import ActorModule, critic_values, distribution_inputs, observation_rows, register_actor_module
-from sb3_pg.common.rollout import buffer_tensors, write_values_and_log_probs
+from sb3_pg.common.policy_parts import (
+    ActorModule,
+    actor_module,
+    critic_values,
+    distribution_inputs,
+    observation_rows,
+    register_actor_module,
+)
+from sb3_pg.common.rollout import ActionSampler, PlainMlpActor, buffer_tensors, write_values_and_log_probs
 
 #: The logit of an invalid action (sb3-contrib's ``HUGE_NEG``)
 MASKED_LOGIT = -1e8
@@ -79,10 +87,39 @@ class MaskedActorModule(ActorModule):
         :return: ``(masked_logits,)``, what the policy's masked distribution takes
         """
         (logits,) = super().forward(obs.observations)
-        return (th.where(obs.action_masks, logits, th.tensor(MASKED_LOGIT, dtype=logits.dtype, device=logits.device)),)
+        return (_masked(logits, obs.action_masks),)
 
 
 register_actor_module(MaskableActorCriticPolicy, MaskedActorModule)
+
+
+def _masked(logits: th.Tensor, masks: th.Tensor) -> th.Tensor:
+    return th.where(masks, logits, th.tensor(MASKED_LOGIT, dtype=logits.dtype, device=logits.device))
+
+
+class MaskedPlainMlpActor(PlainMlpActor):
+    """
+    :class:`~sb3_pg.common.rollout.PlainMlpActor` of a maskable policy with ``Discrete`` actions:
+    reads :class:`MaskedObservations`, outputs the masked logits (the rollout's fast path).
+    """
+
+    distributions = (MaskableCategoricalDistribution,)
+
+    def __call__(self, obs: MaskedObservations) -> tuple[th.Tensor, ...]:  # type: ignore[override]
+        (logits,) = super().__call__(obs.observations)
+        return (_masked(logits, obs.action_masks),)
+
+
+def masked_action_sampler(policy: MaskableActorCriticPolicy) -> ActionSampler:
+    """
+    :return: the rollout's sampler for a maskable policy: it reads :class:`MaskedObservations`;
+        for ``Discrete`` actions the masked logits are sampled as torch's ``Categorical`` (what
+        sb3-contrib's ``MaskableCategorical`` samples, op for op), by :class:`MaskedPlainMlpActor`
+        where it applies; other actions through sb3-contrib's distribution
+    """
+    categorical = isinstance(policy.action_dist, MaskableCategoricalDistribution)
+    actor = MaskedPlainMlpActor(policy) if MaskedPlainMlpActor.applies(policy) else actor_module(policy)  # type: ignore[arg-type]
+    return ActionSampler(policy, actor, categorical=categorical)  # type: ignore[arg-type]
 
 
 def buffer_action_masks(buffer: MaskableRolloutBuffer | MaskableDictRolloutBuffer) -> np.ndarray:

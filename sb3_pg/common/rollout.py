@@ -40,6 +40,9 @@ class PlainMlpActor:
     :param policy: The actor-critic policy (see :meth:`applies`)
     """
 
+    #: The action distributions it serves: its outputs are what they take
+    distributions: tuple[type, ...] = (DiagGaussianDistribution, CategoricalDistribution)
+
     def __init__(self, policy: ActorCriticPolicy):
         self.layers: list[nn.Module] = [*policy.mlp_extractor.policy_net, policy.action_net]
         extractor = policy.pi_features_extractor
@@ -47,14 +50,13 @@ class PlainMlpActor:
         self.flatten = extractor.flatten
         self.policy = policy
 
-    @staticmethod
-    def applies(policy: ActorCriticPolicy) -> bool:
-        """:return: whether ``policy``'s actor is the default MLP on vector observations"""
+    @classmethod
+    def applies(cls, policy: ActorCriticPolicy) -> bool:
+        """:return: whether ``policy``'s actor is the default MLP on vector observations, for one of :attr:`distributions`"""
         space = policy.observation_space
         return (type(policy.pi_features_extractor) is FlattenExtractor and type(policy.mlp_extractor) is MlpExtractor
                 and isinstance(space, spaces.Box) and not is_image_space(space)
-                and isinstance(policy.action_dist, (DiagGaussianDistribution, CategoricalDistribution))
-                and not _hooked(policy))
+                and isinstance(policy.action_dist, cls.distributions) and not _hooked(policy))
 
     def __call__(self, obs: PyTorchObs) -> tuple[th.Tensor, ...]:
         assert isinstance(obs, th.Tensor), "Box observations"
@@ -75,18 +77,26 @@ class ActionSampler:
     squashed Gaussians, MultiCategorical, Bernoulli) sample through SB3's own distribution.
     SB3's default MLP actor runs as a :class:`PlainMlpActor`.
 
-    :param policy: The actor-critic policy; the sampler reads what the policy's actor module
-        reads (:func:`~sb3_pg.common.policy_parts.actor_module`: observations, with their masks for a maskable policy)
+    :param policy: The actor-critic policy
+    :param actor: What gives the distribution's inputs (default: a :class:`PlainMlpActor` where it
+        applies, else the policy's actor module); the sampler reads what it reads
+    :param categorical: Sample the actor's outputs as torch's ``Categorical(logits=...)`` (the
+        default for SB3's Categorical distribution; a maskable policy's masked logits are also one)
     """
 
-    def __init__(self, policy: ActorCriticPolicy):
+    def __init__(self, policy: ActorCriticPolicy, actor: ActorModule | PlainMlpActor | None = None,
+                 categorical: bool | None = None):
         self.policy = policy
-        self.actor: ActorModule | PlainMlpActor = PlainMlpActor(policy) if PlainMlpActor.applies(policy) else actor_module(policy)
+        if actor is None:
+            actor = PlainMlpActor(policy) if PlainMlpActor.applies(policy) else actor_module(policy)
+        self.actor = actor
         distribution = policy.action_dist
         # Exact types: subclasses (gSDE's squashed variants) sample differently
+        if categorical is None:
+            categorical = type(distribution) is CategoricalDistribution
         if type(distribution) is DiagGaussianDistribution and not policy.squash_output:
             self.kind = "diag_gaussian"
-        elif type(distribution) is CategoricalDistribution:
+        elif categorical:
             self.kind = "categorical"
         else:
             self.kind = "sb3"

@@ -54,6 +54,7 @@ class InvalidActionCounter(gym.Wrapper):
     """
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
+        """The env's step, its info with ``invalid_action``."""
         valid = action_is_valid(self.action_space, self.env.get_wrapper_attr("action_masks")(), action)
         obs, reward, terminated, truncated, info = self.env.step(action)
         return obs, float(reward), terminated, truncated, {**info, "invalid_action": not valid}
@@ -80,6 +81,7 @@ class TicTacToeEnv(gym.Env):
         self.board = np.zeros(9, dtype=np.int8)
 
     def action_masks(self) -> np.ndarray:
+        """:return: the valid cells: the empty ones"""
         return self.board == 0
 
     def _obs(self) -> np.ndarray:
@@ -105,11 +107,13 @@ class TicTacToeEnv(gym.Env):
         return int(self.np_random.choice(np.flatnonzero(self.board == 0)))
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+        """An empty board, the agent to move."""
         super().reset(seed=seed)
         self.board[:] = 0
         return self._obs(), {}
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        """The agent's mark in cell ``action``, then (the game not over) the opponent's; ``info["result"]`` at the end."""
         cell = int(action)
         if self.board[cell] != 0:
             return self._obs(), -1.0, True, False, {"result": "invalid"}
