@@ -292,6 +292,18 @@ def test_sb3_contribs_own_maskable_buffer_is_taken_with_sb3s_value_target():
     assert type(model.rollout_buffer) is MaskableRolloutBuffer and sum(e.invalid for e in _envs(env)) == 0
 
 
+def test_critic_time_feature_reads_the_time_beside_the_masks():
+    # gym.make's step limit gives the clock its T; the env raises on an invalid action
+    env = make_vec_env("MaskRecording-v0", n_envs=2, seed=0, env_kwargs=dict(max_episode_steps=8))
+    model = _tiny(MaskableTRPO, env, critic_time_feature=True)
+    collect_one_rollout(model)
+    data = next(model.rollout_buffer.get(batch_size=None))
+    assert type(data).__name__ == "MaskableTimedRolloutBufferSamples" and not data.action_masks.bool().all()
+    # t / T of each observation: 0, 1/8, ... within each episode of 8 steps
+    assert set(np.round(data.time_features.numpy() * 8).astype(int).tolist()) == set(range(8))
+    model.learn(64)
+
+
 def test_box_actions_are_refused():
     with pytest.raises(TypeError, match="Discrete, MultiDiscrete, MultiBinary"):
         MaskableTRPO("MlpPolicy", "Pendulum-v1")

@@ -16,9 +16,10 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from stable_baselines3.common.vec_env import VecNormalize
 
-from sb3_pg import NPG, TRPO, VanillaPG
+from sb3_pg import NPG, TRPO, MaskableTRPO, VanillaPG
 from sb3_pg.common.policy_parts import critic_parameters
 from tests.helpers import MlpTrunk, SideEnv, recording_logger
+from tests.masked_envs import MaskRecordingEnv
 
 ITERATIONS = 4
 
@@ -37,6 +38,8 @@ CASES = {
     "npg-shared-trunk": (NPG, "CartPole-v1", 1, dict(n_steps=64, value_fitter="adam", n_critic_updates=2, batch_size=16,
                                                      policy_kwargs=dict(features_extractor_class=MlpTrunk,
                                                                         share_features_extractor=True, net_arch=[8]))),
+    "masked-trpo": (MaskableTRPO, lambda: MaskRecordingEnv("multidiscrete"), 2, dict(n_steps=32, value_fitter="adam",
+                                                                                    n_critic_updates=2, batch_size=16)),
     "trpo-cnn-shared": (TRPO, lambda: SideEnv(__import__("gymnasium").spaces.Discrete(2)), 1,
                         dict(n_steps=32, policy="CnnPolicy", value_fitter="adam", n_critic_updates=2, batch_size=16)),
 }
