@@ -68,6 +68,21 @@ def test_maskable_train_evaluate_and_enjoy_send_no_invalid_action(tmp_path, algo
     assert "invalid action" not in played.stderr
 
 
+def test_tuning_a_maskable_algorithm_evaluates_its_trials_with_masks(tmp_path):
+    # An invalid action in a trial's evaluation raises in MaskRecording-v0; rl-zoo would prune that trial
+    env = {**ENV, "PYTHONPATH": str(REPO)}
+    storage = tmp_path / "study.log"
+    tuned = subprocess.run([sys.executable, "-m", "sb3_pg", "train", "--algo", "sb3pg_trpo_mask", "--env", "MaskRecording-v0",
+                            "--gym-packages", "tests.masked_envs", "-f", "logs", "-optimize", "--n-trials", "1", "-n", "256",
+                            "--n-evaluations", "1", "--eval-episodes", "2", "--sampler", "random", "--pruner", "none",
+                            "--no-optim-plots", "--num-threads", "1", "--storage", str(storage), "--study-name", "masked"],
+                           cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+    assert tuned.returncode == 0, tuned.stderr[-2000:]
+    study = optuna.load_study(study_name="masked", storage=optuna.storages.JournalStorage(
+        optuna.storages.journal.JournalFileBackend(str(storage))))
+    assert [trial.state for trial in study.trials] == [optuna.trial.TrialState.COMPLETE], tuned.stdout[-2000:]
+
+
 def test_record_video_of_a_maskable_agent_is_refused_with_what_to_run(tmp_path):
     done = sb3_pg("record_video", "--algo", "sb3pg_trpo_mask", "--env", "TicTacToe-v0", cwd=tmp_path)
     assert done.returncode == 2 and "sb3-pg enjoy --algo sb3pg_trpo_mask" in done.stderr
