@@ -8,7 +8,7 @@ from gymnasium import spaces
 from sb3_pg import TRPO, MaskableTRPO
 from sb3_pg.common.callbacks import InvalidActionShare
 from sb3_pg.zoo import register
-from sb3_pg.zoo.masked_envs import MASKED_TASKS, InvalidActionCounter, TicTacToeEnv, action_is_valid
+from sb3_pg.zoo.masked_envs import MASKED_TASKS, InvalidActionCounter, KnapsackEnv, TicTacToeEnv, action_is_valid
 from tests.helpers import recording_logger
 
 
@@ -44,6 +44,48 @@ def test_tictactoe_rules_rewards_and_masks():
     assert (reward, terminated, info["result"]) == (1.0, True, "win")
     with pytest.raises(ValueError, match="opponent"):
         TicTacToeEnv(opponent="perfect")
+
+
+def _knapsack():
+    env = KnapsackEnv(n_items=4, capacity_share=0.5)
+    env.reset(seed=0)
+    env.weights[:] = [0.5, 0.4, 0.3, 0.8]
+    env.values[:] = [0.5, 0.8, 0.3, 0.9]
+    env.room = 1.0
+    return env
+
+
+def test_knapsack_masks_rewards_and_the_greedy_scale():
+    env = _knapsack()
+    # Greedy, best value per weight first: item 1 (2.0), item 0 (1.0), item 2 (1.0) no longer fits (0.1 left), 3 no
+    assert env.greedy_packing() == pytest.approx(1.3)
+    env.greedy_value = 1.3
+    _, reward, terminated, _, _ = env.step(1)
+    assert reward == pytest.approx(0.8 / 1.3) and not terminated
+    assert env.action_masks().tolist() == [True, False, True, False]  # 0.6 left: 0 and 2 fit, 3 does not
+    # An invalid pick (already packed, or too heavy) ends the episode without reward
+    _, reward, terminated, _, info = env.step(3)
+    assert (reward, terminated, info["result"]) == (0.0, True, "invalid")
+    # Nothing left that fits ends the episode
+    env = _knapsack()
+    _, _, terminated, _, _ = env.step(3)
+    assert terminated and not env.action_masks().any()
+
+
+def test_knapsack_greedy_play_scores_one_and_random_play_less():
+    env = KnapsackEnv()
+    rng = np.random.default_rng(0)
+    for episode in range(20):
+        for greedy in (True, False):
+            env.reset(seed=episode)
+            total, done = 0.0, False
+            while not done:
+                masks = env.action_masks()
+                best = int(np.argmax(np.where(masks, env.values / env.weights, -1)))
+                item = best if greedy else int(rng.choice(np.flatnonzero(masks)))
+                _, reward, done, _, _ = env.step(item)
+                total += reward
+            assert (total == pytest.approx(1.0)) if greedy else total <= 1.0 + 1e-9
 
 
 def test_validity_against_the_board_and_sb3_contribs_mask_layout():

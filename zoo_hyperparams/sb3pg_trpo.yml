@@ -244,3 +244,4 @@ InvalidActionDiscrete-v0: &masked-task
   callback: sb3_pg.common.callbacks.InvalidActionShare
 InvalidActionMultiDiscrete-v0: *masked-task
 TicTacToe-v0: *masked-task
+Knapsack-v0: *masked-task

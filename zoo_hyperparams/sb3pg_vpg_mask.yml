@@ -16,3 +16,4 @@ InvalidActionDiscrete-v0: &masked-task
 
 InvalidActionMultiDiscrete-v0: *masked-task
 TicTacToe-v0: *masked-task
+Knapsack-v0: *masked-task

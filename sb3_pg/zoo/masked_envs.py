@@ -9,6 +9,8 @@ whether the action it received was valid.
   9 of the 15 choices invalid at each step; reward 1 for the whole action right);
 - ``TicTacToe-v0``: :class:`TicTacToeEnv` against a player that wins where it can, blocks where it
   must and plays at random otherwise; the occupied cells are invalid.
+- ``Knapsack-v0``: :class:`KnapsackEnv`, a new random 0/1 knapsack each episode; the items taken
+  and those heavier than the room left are invalid.
 """
 
 from typing import Any
@@ -18,7 +20,7 @@ import numpy as np
 from gymnasium import spaces
 
 #: The ids :func:`register_masked_envs` registers
-MASKED_TASKS = ("InvalidActionDiscrete-v0", "InvalidActionMultiDiscrete-v0", "TicTacToe-v0")
+MASKED_TASKS = ("InvalidActionDiscrete-v0", "InvalidActionMultiDiscrete-v0", "TicTacToe-v0", "Knapsack-v0")
 #: Rows, columns and diagonals of the 3x3 board
 LINES = [(0, 1, 2), (3, 4, 5), (6, 7, 8), (0, 3, 6), (1, 4, 7), (2, 5, 8), (0, 4, 8), (2, 4, 6)]
 
@@ -130,6 +132,68 @@ class TicTacToeEnv(gym.Env):
         return self._obs(), 0.0, False, False, {}
 
 
+class KnapsackEnv(gym.Env):
+    """
+    A 0/1 knapsack, new each episode: ``n_items`` items with weights and values drawn uniformly
+    from [0.1, 1], and room for ``capacity_share`` of their total weight. Each step packs one item;
+    the episode ends when no item left fits. Observation: each item's weight, value and whether it
+    is packed, then the room left (``3 n + 1`` numbers); ``action_masks()``: the items not packed
+    that fit. Reward: the packed item's value over the value the greedy heuristic packs (best
+    value per weight first, skipping what does not fit), so that a return of 1 is the greedy
+    packing. Packing an item already packed or too heavy (only an unmasked agent does) ends the
+    episode, with reward 0.
+
+    :param n_items: Items per episode
+    :param capacity_share: The knapsack's room, as a share of the items' total weight
+    """
+
+    def __init__(self, n_items: int = 10, capacity_share: float = 0.4):
+        self.n_items, self.capacity_share = n_items, capacity_share
+        self.observation_space = spaces.Box(0.0, float(n_items), (3 * n_items + 1,), dtype=np.float32)
+        self.action_space = spaces.Discrete(n_items)
+        self.weights = np.ones(n_items)
+        self.values = np.ones(n_items)
+        self.packed = np.zeros(n_items, dtype=bool)
+        self.room = 0.0
+        self.greedy_value = 1.0
+
+    def action_masks(self) -> np.ndarray:
+        """:return: the items not packed that fit in the room left"""
+        return ~self.packed & (self.weights <= self.room)
+
+    def greedy_packing(self) -> float:
+        """:return: the value the greedy heuristic packs into the empty knapsack (best value per weight first)"""
+        room, total = self.capacity_share * self.weights.sum(), 0.0
+        for item in np.argsort(-self.values / self.weights, kind="stable"):
+            if self.weights[item] <= room:
+                room -= self.weights[item]
+                total += self.values[item]
+        return float(total)
+
+    def _obs(self) -> np.ndarray:
+        return np.concatenate([self.weights, self.values, self.packed, [self.room]]).astype(np.float32)
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+        """New items, an empty knapsack."""
+        super().reset(seed=seed)
+        self.weights = self.np_random.uniform(0.1, 1.0, self.n_items)
+        self.values = self.np_random.uniform(0.1, 1.0, self.n_items)
+        self.packed[:] = False
+        self.room = float(self.capacity_share * self.weights.sum())
+        self.greedy_value = self.greedy_packing()
+        return self._obs(), {}
+
+    def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        """Pack item ``action``; the episode ends where it was invalid, or when nothing left fits."""
+        item = int(action)
+        if not self.action_masks()[item]:
+            return self._obs(), 0.0, True, False, {"result": "invalid"}
+        self.packed[item] = True
+        self.room -= float(self.weights[item])
+        reward = float(self.values[item] / self.greedy_value)
+        return self._obs(), reward, not self.action_masks().any(), False, {}
+
+
 def make_invalid_action_discrete() -> gym.Env:
     from sb3_contrib.common.envs import InvalidActionEnvDiscrete
 
@@ -146,13 +210,18 @@ def make_tictactoe(opponent: str = "heuristic") -> gym.Env:
     return InvalidActionCounter(TicTacToeEnv(opponent))
 
 
+def make_knapsack() -> gym.Env:
+    return InvalidActionCounter(KnapsackEnv())
+
+
 def register_masked_envs() -> None:
-    """Register the three tasks with gymnasium (each wrapped in :class:`InvalidActionCounter`); again is a no-op."""
+    """Register the four tasks with gymnasium (each wrapped in :class:`InvalidActionCounter`); again is a no-op."""
     # Entry points by name: subprocess vector envs import them there
     entries = {
         "InvalidActionDiscrete-v0": f"{__name__}:make_invalid_action_discrete",
         "InvalidActionMultiDiscrete-v0": f"{__name__}:make_invalid_action_multidiscrete",
         "TicTacToe-v0": f"{__name__}:make_tictactoe",
+        "Knapsack-v0": f"{__name__}:make_knapsack",
     }
     for env_id, entry_point in entries.items():
         if env_id not in gym.registry:
