@@ -124,9 +124,13 @@ python scripts/fps_vs_tianshou.py Hopper-v5 --steps 102400 --rounds 3 --out $B/f
 # Invalid-action masking (issue 21): the three maskable algorithms, sb3-contrib's MaskablePPO and our
 # unmasked TRPO on the three masked tasks, their default entries (100k steps), 5 seeds; the tables of
 # docs/benchmarks.md from the records, and the FPS of MaskableTRPO against MaskablePPO in turn
-MASKED=(TicTacToe-v0 InvalidActionDiscrete-v0 InvalidActionMultiDiscrete-v0)
+MASKED=(TicTacToe-v0 InvalidActionDiscrete-v0 InvalidActionMultiDiscrete-v0 Knapsack-v0)
 MASK_RUNS=()
 for t in "${MASKED[@]}"; do for a in sb3pg_trpo_mask ppo_mask sb3pg_trpo sb3pg_npg_mask sb3pg_vpg_mask; do MASK_RUNS+=("$a:$t"); done; done
+# and MaskableTRPO with 4x the updates (n_steps 512) or 5x the trust region on the identity tasks
+for t in InvalidActionDiscrete-v0 InvalidActionMultiDiscrete-v0; do
+  MASK_RUNS+=("sb3pg_trpo_mask:$t+n_steps=512" "sb3pg_trpo_mask:$t+target_kl=0.05")
+done
 sb3-pg benchmark --out $B/masking --n-jobs $JOBS --seeds 0 1 2 3 4 --x-axis timesteps --eval-episodes 50 --runs "${MASK_RUNS[@]}"
 python scripts/masking_tables.py
 python scripts/fps_masked.py TicTacToe-v0 --steps 40960 --rounds 3 --out $B/fps_masked

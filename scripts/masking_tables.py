@@ -26,13 +26,21 @@ from sb3_pg.zoo.statistics import comparison, format_interval, iqm_text
 OUT = Path(__file__).resolve().parent.parent / "docs" / "benchmarks" / "masking"
 SEEDS = [0, 1, 2, 3, 4]
 #: AverageReturn that counts as solved: 90 of the 100 steps right; TicTacToe: +0.5 a game
-THRESHOLDS = {"TicTacToe-v0": 0.5, "InvalidActionDiscrete-v0": 90.0, "InvalidActionMultiDiscrete-v0": 90.0}
-ALGOS = {"sb3pg_trpo_mask": "MaskableTRPO", "sb3pg_npg_mask": "MaskableNPG", "sb3pg_vpg_mask": "MaskableVanillaPG",
-         "ppo_mask": "MaskablePPO (sb3-contrib)", "sb3pg_trpo": "TRPO, unmasked"}
+#: AverageReturn that counts as solved: 90 of the 100 steps right; TicTacToe: +0.5 a game; Knapsack:
+#: 95% of the greedy packing's value
+THRESHOLDS = {"TicTacToe-v0": 0.5, "Knapsack-v0": 0.95, "InvalidActionDiscrete-v0": 90.0,
+              "InvalidActionMultiDiscrete-v0": 90.0}
+#: Spec (``{}``: the env) and name, in table order; the last two only where they ran
+ALGOS = {"sb3pg_trpo_mask:{}": "MaskableTRPO", "sb3pg_npg_mask:{}": "MaskableNPG", "sb3pg_vpg_mask:{}": "MaskableVanillaPG",
+         "ppo_mask:{}": "MaskablePPO (sb3-contrib)", "sb3pg_trpo:{}": "TRPO, unmasked",
+         "sb3pg_trpo_mask:{}+n_steps=512": "MaskableTRPO, n_steps 512",
+         "sb3pg_trpo_mask:{}+target_kl=0.05": "MaskableTRPO, target_kl 0.05"}
+HARDER = ("TicTacToe-v0", "Knapsack-v0")
 
 
-def runs(algo: str, env: str) -> list[dict]:
-    return collect(OUT, [parse_spec(f"{algo}:{env}")], SEEDS).get((f"{algo}:{env}", env), [])
+def runs(template: str, env: str) -> list[dict]:
+    spec = template.format(env)
+    return collect(OUT, [parse_spec(spec)], SEEDS).get((spec, env), [])
 
 
 def final_return(run: dict) -> float:
@@ -62,8 +70,8 @@ def table(env: str) -> None:
     print("| algorithm | seeds | final AverageReturn: mean +- SE | IQM [95% CI] | deterministic evaluation: mean "
           f"| timesteps to {threshold:g}: median (seeds) | FPS | invalid actions sent |")
     print("|---|---|---|---|---|---|---|---|")
-    for algo, name in ALGOS.items():
-        found = runs(algo, env)
+    for template, name in ALGOS.items():
+        found = runs(template, env)
         if not found:
             continue
         finals = [final_return(r) for r in found]
@@ -80,20 +88,23 @@ def table(env: str) -> None:
 
 
 def targets() -> None:
-    print("\n| task | MaskableTRPO - MaskablePPO, final return | combined SE | within one SE or above |")
+    print("\n| task, configuration | MaskableTRPO - MaskablePPO, final return | combined SE | within one SE or above |")
     print("|---|---|---|---|")
     for env in THRESHOLDS:
-        ours, theirs = [final_return(r) for r in runs("sb3pg_trpo_mask", env)], [final_return(r) for r in runs("ppo_mask", env)]
-        if len(ours) < 2 or len(theirs) < 2:
-            continue
-        (a, se_a), (b, se_b) = mean_se(ours), mean_se(theirs)
-        combined = math.sqrt(se_a**2 + se_b**2)
-        print(f"| {env} | {a - b:+.2f} | {combined:.2f} | {'yes' if a - b >= -combined else 'no'} |")
-    masked, unmasked = runs("sb3pg_trpo_mask", "TicTacToe-v0"), runs("sb3pg_trpo", "TicTacToe-v0")
-    if masked and unmasked:
-        c = comparison([final_return(r) for r in masked], [final_return(r) for r in unmasked])
-        print(f"\nTicTacToe-v0, P(MaskableTRPO > TRPO unmasked), final return: "
-              f"{format_interval(c['p'], c['low'], c['high'], 2)}, {c['verdict']}")
+        theirs = [final_return(r) for r in runs("ppo_mask:{}", env)]
+        for template in ("sb3pg_trpo_mask:{}", "sb3pg_trpo_mask:{}+n_steps=512", "sb3pg_trpo_mask:{}+target_kl=0.05"):
+            ours = [final_return(r) for r in runs(template, env)]
+            if len(ours) < 2 or len(theirs) < 2:
+                continue
+            (a, se_a), (b, se_b) = mean_se(ours), mean_se(theirs)
+            combined = math.sqrt(se_a**2 + se_b**2)
+            print(f"| {env}, {ALGOS[template]} | {a - b:+.2f} | {combined:.2f} | {'yes' if a - b >= -combined else 'no'} |")
+    for env in HARDER:
+        masked, unmasked = runs("sb3pg_trpo_mask:{}", env), runs("sb3pg_trpo:{}", env)
+        if masked and unmasked:
+            c = comparison([final_return(r) for r in masked], [final_return(r) for r in unmasked])
+            print(f"\n{env}, P(MaskableTRPO > TRPO unmasked), final return: "
+                  f"{format_interval(c['p'], c['low'], c['high'], 2)}, {c['verdict']}")
 
 
 def main() -> None:

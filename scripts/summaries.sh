@@ -97,5 +97,6 @@ $S --out $P/fig2.4_cartpole --per-seed
 $S --out $B/masking --x-axis timesteps \
   --compare sb3pg_trpo_mask:TicTacToe-v0 ppo_mask:TicTacToe-v0 --compare sb3pg_trpo_mask:TicTacToe-v0 sb3pg_trpo:TicTacToe-v0 \
   --compare sb3pg_trpo_mask:InvalidActionDiscrete-v0 ppo_mask:InvalidActionDiscrete-v0 \
-  --compare sb3pg_trpo_mask:InvalidActionMultiDiscrete-v0 ppo_mask:InvalidActionMultiDiscrete-v0
+  --compare sb3pg_trpo_mask:InvalidActionMultiDiscrete-v0 ppo_mask:InvalidActionMultiDiscrete-v0 \
+  --compare sb3pg_trpo_mask:Knapsack-v0 ppo_mask:Knapsack-v0 --compare sb3pg_trpo_mask:Knapsack-v0 sb3pg_trpo:Knapsack-v0
 python scripts/masking_tables.py > $B/masking/tables.md
