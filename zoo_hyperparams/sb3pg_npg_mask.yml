@@ -9,9 +9,12 @@ default:
   n_timesteps: !!float 1e5
   policy: 'MlpPolicy'
 
+# NPG's step as in every discrete entry of sb3pg_npg.yml: KL-normalised to target_kl (the class
+# default's alpha_k = 0.1 / (k + 1) moved the policy by a KL of about 1e-6 an update here)
 InvalidActionDiscrete-v0: &masked-task
   n_timesteps: !!float 1e5
   policy: 'MlpPolicy'
+  target_kl: 0.01
   callback: sb3_pg.common.callbacks.InvalidActionShare
 
 InvalidActionMultiDiscrete-v0: *masked-task
