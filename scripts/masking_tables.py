@@ -108,6 +108,7 @@ def targets() -> None:
 
 
 def main() -> None:
+    print("# Invalid-action masking: the tables of docs/benchmarks.md")
     for env in THRESHOLDS:
         table(env)
     targets()
