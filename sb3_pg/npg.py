@@ -92,6 +92,10 @@ class NPG(PolicyGradientBase):
         a policy with dropout or batch norm) or its forked worker cannot run (more than one torch
         thread, no ``fork``, a daemonic process). During a rollout the model's critic is the one the
         previous batch's advantages were computed with; ``save`` waits for the fit first
+    :param return_scaling: Divide the rewards of each batch by a running standard deviation of the
+        value targets (Tianshou's return scaling, :mod:`sb3_pg.common.return_scaling`): the
+        critic learns the returns in those units. Updated between batches only, and never
+        clipped; on top of VecNormalize's reward scaling if that is on too (a warning says so)
     :param rollout_buffer_class: Rollout buffer class to use. If ``None``, it will be automatically selected.
     :param rollout_buffer_kwargs: Keyword arguments to pass to the rollout buffer on creation.
     :param stats_window_size: Window size for the rollout logging, specifying the number of episodes to average
@@ -135,6 +139,7 @@ class NPG(PolicyGradientBase):
         bootstrap_time_limits: bool = True,
         critic_time_feature: bool = False,
         overlap_critic_fit: bool = False,
+        return_scaling: bool = False,
         rollout_buffer_class: type[RolloutBuffer] | None = None,
         rollout_buffer_kwargs: dict[str, Any] | None = None,
         stats_window_size: int = 100,
@@ -180,6 +185,7 @@ class NPG(PolicyGradientBase):
             bootstrap_time_limits=bootstrap_time_limits,
             critic_time_feature=critic_time_feature,
             overlap_critic_fit=overlap_critic_fit,
+            return_scaling=return_scaling,
             rollout_buffer_class=rollout_buffer_class,
             rollout_buffer_kwargs=rollout_buffer_kwargs,
             stats_window_size=stats_window_size,

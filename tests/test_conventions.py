@@ -179,10 +179,10 @@ def documented_train_names():
 def test_every_documented_train_value_is_logged_and_nothing_else(algo):
     documented = documented_train_names()
     assert len(documented) >= 20
-    # Gaussian actions, the Adam critic and a learning_rate that sets something: every conditional row applies
+    # Gaussian actions, the Adam critic, return scaling and a learning_rate that sets something: every conditional row applies
     # (TRPO's learning_rate is its Adam critic's rate, as sb3-contrib's)
     rate = dict(learning_rate=1e-3) if algo is TRPO else dict(critic_learning_rate=1e-3)
-    model = algo("MlpPolicy", "Pendulum-v1", value_fitter="adam", **rate, **SMALL)
+    model = algo("MlpPolicy", "Pendulum-v1", value_fitter="adam", return_scaling=True, **rate, **SMALL)
     logger, output = recording_logger()
     model.set_logger(logger)
     model.learn(3 * 64)

@@ -16,9 +16,11 @@ from typing import Any, ClassVar, TypeVar
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.buffers import RolloutBuffer
+from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.policies import ActorCriticCnnPolicy, ActorCriticPolicy, BasePolicy, MultiInputActorCriticPolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, RolloutBufferSamples, Schedule
 from stable_baselines3.common.utils import explained_variance
+from stable_baselines3.common.vec_env import VecEnv, unwrap_vec_normalize
 from torch import nn
 
 from sb3_pg.common.arguments import (
@@ -35,6 +37,7 @@ from sb3_pg.common.episode_clock import EpisodeClock
 from sb3_pg.common.flat import assign_flat_parameters, flat_parameters
 from sb3_pg.common.overlapped_fit import OverlappedCriticFit, overlap_blocker, worker_blocker
 from sb3_pg.common.policy_parts import widen_critic_input
+from sb3_pg.common.return_scaling import ReturnScaler, RewardScale, reward_scale_wrapper
 from sb3_pg.common.schedules import StepSizeSchedule, as_schedule
 from sb3_pg.common.surrogate import PolicyBatch, policy_batch, surrogate_and_kl
 
@@ -95,6 +98,10 @@ class PolicyGradientBase(RolloutCollection):
         a policy with dropout or batch norm) or its forked worker cannot run (more than one torch
         thread, no ``fork``, a daemonic process). During a rollout the model's critic is the one the
         previous batch's advantages were computed with; ``save`` waits for the fit first
+    :param return_scaling: Divide the rewards of each batch by a running standard deviation of the
+        value targets (Tianshou's return scaling, :mod:`sb3_pg.common.return_scaling`): the
+        critic learns the returns in those units. Updated between batches only, and never
+        clipped; on top of VecNormalize's reward scaling if that is on too (a warning says so)
     :param rollout_buffer_class: Rollout buffer class to use. If ``None``, it will be automatically selected.
     :param rollout_buffer_kwargs: Keyword arguments to pass to the rollout buffer on creation.
     :param stats_window_size: Window size for the rollout logging, specifying the number of episodes to average
@@ -144,6 +151,7 @@ class PolicyGradientBase(RolloutCollection):
         bootstrap_time_limits: bool = True,
         critic_time_feature: bool = False,
         overlap_critic_fit: bool = False,
+        return_scaling: bool = False,
         rollout_buffer_class: type[RolloutBuffer] | None = None,
         rollout_buffer_kwargs: dict[str, Any] | None = None,
         stats_window_size: int = 100,
@@ -162,6 +170,8 @@ class PolicyGradientBase(RolloutCollection):
             clip_actions=clip_actions, bootstrap_time_limits=bootstrap_time_limits, critic_time_feature=critic_time_feature,
             rollout_buffer_class=rollout_buffer_class, **self._critic_rate(learning_rate, critic_learning_rate),
         ))
+        if not isinstance(return_scaling, bool):
+            raise InvalidArgumentTypeError(f"return_scaling must be a bool, got {return_scaling!r}")
         # Neither an entropy bonus nor a joint actor-critic loss (ent_coef, vf_coef): the critic has its own fit
         super().__init__(
             policy, env, learning_rate=learning_rate,  # type: ignore[arg-type]  # may be None: see _setup_lr_schedule
@@ -179,6 +189,7 @@ class PolicyGradientBase(RolloutCollection):
         self.bootstrap_time_limits = bootstrap_time_limits
         self.critic_time_feature = critic_time_feature
         self.overlap_critic_fit = overlap_critic_fit
+        self.return_scaling = return_scaling
         self.normalize_advantage = normalize_advantage
         self.value_target = value_target
         self.value_fitter = value_fitter
@@ -226,6 +237,11 @@ class PolicyGradientBase(RolloutCollection):
         self.critic_fit = CriticFit(self.policy, self.value_fitter, critic_rate, self.n_critic_updates)
         self.overlapped_fit = self._overlapped_fit()
         self._warned_overlap_off = False
+        if self.return_scaling:
+            # A loaded model keeps its saved statistics (set before _setup_model runs)
+            self.return_scaler = getattr(self, "return_scaler", None) or ReturnScaler()
+            if self.env is not None:
+                self.env = self._with_reward_scale(self.env)
 
     @staticmethod
     def _default_rollout_buffer_class(dict_observations: bool) -> type[RolloutBuffer]:
@@ -254,8 +270,34 @@ class PolicyGradientBase(RolloutCollection):
 
     def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
         super().set_env(env, force_reset)
+        if self.return_scaling:
+            self.env = self._with_reward_scale(self.env)  # type: ignore[arg-type]  # set just above
         # The new env's step limit, and a clock that starts with its episodes
         self.episode_clock = EpisodeClock.for_env(self.env, self.critic_time_feature)  # type: ignore[arg-type]
+
+    def _with_reward_scale(self, env: VecEnv) -> VecEnv:
+        """:return: ``env`` under a :class:`~sb3_pg.common.return_scaling.RewardScale` (itself where it has one)"""
+        if reward_scale_wrapper(env) is not None:
+            return env
+        normalize = unwrap_vec_normalize(env)
+        if normalize is not None and normalize.norm_reward:
+            warnings.warn("return_scaling=True on a VecNormalize env with norm_reward=True: the rewards are scaled twice "
+                          "(VecNormalize's scaling, then the return scale). Pass norm_reward=False to scale them once",
+                          UserWarning, stacklevel=4)
+        return RewardScale(env)
+
+    def collect_rollouts(self, env: VecEnv, callback: BaseCallback, rollout_buffer: RolloutBuffer, n_rollout_steps: int) -> bool:
+        """The collector's rollout; with ``return_scaling``, at this batch's return scale, updated after it."""
+        if not self.return_scaling:
+            return super().collect_rollouts(env, callback, rollout_buffer, n_rollout_steps)
+        wrapper = reward_scale_wrapper(env)
+        if wrapper is None:
+            raise ValueError("return_scaling=True needs the model's own env (model.get_env()), which divides the rewards")
+        scale = wrapper.scale = self.return_scaler.scale
+        collected = super().collect_rollouts(env, callback, rollout_buffer, n_rollout_steps)
+        if collected:  # the buffer an episode batch collects replaces self.rollout_buffer
+            self.return_scaler.update(self.rollout_buffer.returns, scale)
+        return collected
 
     @property
     def _learning_rate_sets_policy_step(self) -> bool:
@@ -438,5 +480,7 @@ class PolicyGradientBase(RolloutCollection):
         log_std = getattr(self.policy, "log_std", None)
         if isinstance(log_std, nn.Parameter):
             self.logger.record("train/std", th.exp(log_std).mean().item())
+        if self.return_scaling:  # the scale of this batch's rewards and targets
+            self.logger.record("train/return_scale", reward_scale_wrapper(self.env).scale)  # type: ignore[union-attr,arg-type]
         self.logger.record("train/skipped_policy_steps", self.n_skipped_policy_steps)
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
