@@ -101,20 +101,52 @@ def best_point_of_mean_curve(found: list[dict], end: float = 1_000_000, points: 
 
 
 def suite() -> None:
-    """Ours against Tianshou's TRPO on every task of its table: final returns by the rule, and its published metric"""
-    print("| task | seeds, ours / Tianshou | ours: final IQM [95% CI] | Tianshou: final IQM [95% CI] "
-          "| P(ours > Tianshou) [95% CI] | verdict | ours: best point of the mean curve | Tianshou's published |")
-    print("|---|---|---|---|---|---|---|---|")
+    """
+    The nine tasks of Tianshou's table, three libraries: the final AverageReturn (IQM with its CI) of
+    ours, Tianshou's TRPO and sb3-contrib's (where rl-zoo tunes it), ours against each by the rule;
+    then Tianshou's own metric, the best point of the seeds' mean curve, of ours and Tianshou's runs
+    here beside its published number.
+    """
+    print("| task | seeds: ours / Tianshou / sb3-contrib | ours | Tianshou | sb3-contrib "
+          "| P(ours > Tianshou) [95% CI] | verdict | P(ours > sb3-contrib) [95% CI] | verdict |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    best_points = []
     for env in SUITE:
-        ours, theirs = runs(OURS, env), runs(TIANSHOU, env)
+        ours, theirs, contrib = runs(OURS, env), runs(TIANSHOU, env), runs(CONTRIB, env)
         if not ours:
             continue
-        a, b = [final_return(r) for r in ours.values()], [final_return(r) for r in theirs.values()]
-        c = comparison_of(a, b)
+        a, b, c = ([final_return(r) for r in found.values()] for found in (ours, theirs, contrib))
+        cells = [f"{len(a)} / {len(b)} / {len(c) or '-'}", iqm_text(a, 0), iqm_text(b, 0), iqm_text(c, 0) if c else "-"]
+        for other in (b, c):
+            verdict = comparison_of(a, other) if other else None
+            cells += ([format_interval(verdict["p"], verdict["low"], verdict["high"], 2), verdict["verdict"] or "-"]
+                      if verdict else ["-", "-"])
+        print(f"| {env} | " + " | ".join(cells) + " |")
         published = TIANSHOU_PUBLISHED.get(env)
-        print(f"| {env} | {len(a)} / {len(b)} | {iqm_text(a, 0)} | {iqm_text(b, 0)}"
-              + f" | {format_interval(c['p'], c['low'], c['high'], 2)} | {c['verdict'] or '-'}"
-              + f" | {best_point_of_mean_curve(list(ours.values())):.0f} | {f'{published:.0f}' if published else '-'} |")
+        best_points.append((env, best_point_of_mean_curve(list(ours.values())),
+                            best_point_of_mean_curve(list(theirs.values())) if theirs else None, published))
+    print()
+    print("| task | ours: best point of the mean curve | Tianshou here: the same | Tianshou's published |")
+    print("|---|---|---|---|")
+    for env, mine, here, published in best_points:
+        print(f"| {env} | {mine:.0f} | {f'{here:.0f}' if here is not None else '-'} | "
+              f"{f'{published:.0f}' if published else '-'} |")
+
+
+def others() -> None:
+    """Ours NPG and VanillaPG against Tianshou's NPG and REINFORCE (their examples' settings), final AverageReturn"""
+    print("| task | ours | Tianshou | seeds | ours: IQM [95% CI] | Tianshou: IQM [95% CI] | P(ours > Tianshou) [95% CI] "
+          "| verdict |")
+    print("|---|---|---|---|---|---|---|---|")
+    for env in ("HalfCheetah-v5", "Hopper-v5"):
+        for mine, theirs in (("sb3pg_npg:{}", "tianshou_npg:{}"), ("sb3pg_vpg:{}", "tianshou_reinforce:{}")):
+            a_runs, b_runs = runs(mine, env), runs(theirs, env)
+            if not a_runs or not b_runs:
+                continue
+            a, b = [final_return(r) for r in a_runs.values()], [final_return(r) for r in b_runs.values()]
+            c = comparison_of(a, b)
+            print(f"| {env} | {mine.split(':')[0]} | {theirs.split(':')[0]} | {len(a)} / {len(b)} | {iqm_text(a, 0)} | "
+                  f"{iqm_text(b, 0)} | {format_interval(c['p'], c['low'], c['high'], 2)} | {c['verdict'] or '-'} |")
 
 
 def random_scores() -> dict[str, float]:
@@ -232,5 +264,7 @@ if __name__ == "__main__":
     diagnostics()
     print()
     suite()
+    print()
+    others()
     print()
     aggregates()

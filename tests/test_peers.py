@@ -1,6 +1,7 @@
 """Tianshou's TRPO, NPG and REINFORCE as benchmark peers (sb3_pg.zoo.tianshou_peer)."""
 
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -86,3 +87,57 @@ def test_the_deterministic_evaluation_equals_tianshous_own_test_collector(tmp_pa
     stats = collector.collect(n_episode=1)
     assert lengths == [200]
     assert ours[0] == pytest.approx(float(stats.returns[0]), rel=1e-5)
+
+
+def _actor_pairs(policy, actor):
+    """(ours, Tianshou's) of each actor parameter: the same 64-64 tanh MLP, mean layer and log-std"""
+    ours = policy.mlp_extractor.policy_net
+    theirs = actor.preprocess.model.model
+    return [(ours[0].weight, theirs[0].weight), (ours[0].bias, theirs[0].bias), (ours[2].weight, theirs[2].weight),
+            (ours[2].bias, theirs[2].bias), (policy.action_net.weight, actor.mu.model[0].weight),
+            (policy.action_net.bias, actor.mu.model[0].bias), (policy.log_std, actor.sigma_param.view(-1))]
+
+
+@pytest.mark.parametrize("peer", ["tianshou_trpo", "tianshou_npg"])
+def test_one_update_from_the_same_weights_on_the_same_batch_is_tianshous(peer):
+    """
+    The term-by-term check of the policy step (issue 25): our TRPO (NPG) at the settings of Tianshou's
+    example, and Tianshou's own update code, from the same actor on the same batch and advantages,
+    end at the same actor. Tianshou accepts a line-search step on any improvement: accept_ratio ~0 here.
+    """
+    import torch
+    from stable_baselines3.common.env_util import make_vec_env
+    from tianshou.data import Batch
+
+    from sb3_pg import NPG, TRPO
+    from sb3_pg.zoo.tianshou_peer import build
+    from tests.helpers import collect_one_rollout
+
+    common = dict(n_steps=64, gamma=0.99, gae_lambda=0.95, normalize_advantage=True, cg_damping=0.1, cg_max_steps=10,
+                  cg_residual_tol=1e-10, value_target="lambda_return", value_fitter="adam", seed=0,
+                  policy_kwargs=dict(log_std_init=-0.5))
+    env = make_vec_env("Hopper-v5", n_envs=4, seed=0)
+    if peer == "tianshou_trpo":
+        ours = TRPO("MlpPolicy", env, target_kl=0.01, line_search_shrinking_factor=0.8, line_search_max_iter=10,
+                    accept_ratio=1e-9, **common)
+    else:
+        ours = NPG("MlpPolicy", env, learning_rate=0.1, **common)
+    collect_one_rollout(ours)
+    theirs = build(peer, "Hopper-v5", 10**6)
+    with torch.no_grad():
+        for mine, their in _actor_pairs(ours.policy, theirs.policy.actor):
+            their.copy_(mine)
+    data = next(ours.rollout_buffer.get(batch_size=None))
+    advantages = (data.advantages - data.advantages.mean()) / data.advantages.std()  # Tianshou's normalisation
+    batch = Batch(obs=data.observations.numpy(), act=data.actions, adv=advantages, logp_old=data.old_log_prob,
+                  returns=data.returns, info=Batch())
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # Tianshou warns where its line search backtracks
+        theirs._update_with_batch(batch, batch_size=None, repeat=1)
+    before = [mine.detach().clone() for mine, _ in _actor_pairs(ours.policy, theirs.policy.actor)]
+    ours.train()
+    moved = False
+    for (mine, their), start in zip(_actor_pairs(ours.policy, theirs.policy.actor), before, strict=True):
+        torch.testing.assert_close(mine.detach(), their.detach(), rtol=1e-4, atol=1e-6)
+        moved |= not torch.equal(mine.detach(), start)
+    assert moved
