@@ -118,6 +118,11 @@ sb3-pg benchmark --out $B/mujoco --n-jobs $JOBS --seeds 0 1 2 --x-axis timesteps
   tianshou_reinforce:HalfCheetah-v5 tianshou_reinforce:Hopper-v5
 sb3-pg benchmark --out $B/mujoco --n-jobs $JOBS --seeds 0 1 2 3 4 --x-axis timesteps --eval-episodes 10 \
   --runs trpo:Swimmer-v5@$Z/trpo.yml
+# Issue 25 item 4: Tianshou's return scaling in place of VecNormalize's reward scaling (return_scaling=True,
+# norm_reward=False), the one algorithmic difference left between the two TRPOs, 5 seeds
+RS="+return_scaling=True+normalize=dict(norm_obs=True, norm_reward=False)"
+sb3-pg benchmark --out $B/mujoco --n-jobs $JOBS --seeds 0 1 2 3 4 --x-axis timesteps --eval-episodes 10 \
+  --runs "sb3pg_trpo:HalfCheetah-v5$RS" "sb3pg_trpo:Hopper-v5$RS" "sb3pg_trpo:InvertedPendulum-v5$RS"
 # Training FPS, ours against Tianshou's TRPO, in turn in one command (the other runs paused)
 python scripts/fps_vs_tianshou.py Hopper-v5 --steps 102400 --rounds 3 --out $B/fps_vs_tianshou
 
