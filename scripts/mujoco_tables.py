@@ -122,15 +122,25 @@ def suite() -> None:
             cells += ([format_interval(verdict["p"], verdict["low"], verdict["high"], 2), verdict["verdict"] or "-"]
                       if verdict else ["-", "-"])
         print(f"| {env} | " + " | ".join(cells) + " |")
-        published = TIANSHOU_PUBLISHED.get(env)
-        best_points.append((env, best_point_of_mean_curve(list(ours.values())),
-                            best_point_of_mean_curve(list(theirs.values())) if theirs else None, published))
+        best_points.append((env, ours, theirs, TIANSHOU_PUBLISHED.get(env)))
     print()
-    print("| task | ours: best point of the mean curve | Tianshou here: the same | Tianshou's published |")
-    print("|---|---|---|---|")
-    for env, mine, here, published in best_points:
-        print(f"| {env} | {mine:.0f} | {f'{here:.0f}' if here is not None else '-'} | "
-              f"{f'{published:.0f}' if published else '-'} |")
+    # Tianshou's metric is the best point of the seeds' mean curve of test returns (deterministic, 10
+    # episodes a point); the mean of the final deterministic evaluations is one point of such a curve,
+    # so a lower bound of its best point
+    print("| task | ours: best point of the mean training curve | ours: mean final evaluation | "
+          "Tianshou here: best point of the mean training curve | Tianshou here: mean final evaluation | Tianshou's published |")
+    print("|---|---|---|---|---|---|")
+    for env, ours, theirs, published in best_points:
+        cells = [f"{best_point_of_mean_curve(list(ours.values())):.0f}", mean_evaluation(ours)]
+        cells += ([f"{best_point_of_mean_curve(list(theirs.values())):.0f}", mean_evaluation(theirs)] if theirs
+                  else ["-", "-"])
+        print(f"| {env} | " + " | ".join(cells) + f" | {f'{published:.0f}' if published else '-'} |")
+
+
+def mean_evaluation(found: dict[int, dict]) -> str:
+    """:return: the mean over seeds of the final deterministic evaluations (with how many), as text"""
+    values = [evaluation(run) for run in found.values() if run.get("evaluation")]
+    return f"{np.mean(values):.0f} ({len(values)})" if values else "-"
 
 
 def others() -> None:
