@@ -42,7 +42,12 @@ OURS = "sb3pg_trpo:{}"
 CONTRIB = "trpo:{}@zoo_hyperparams/benchmark/trpo.yml"
 WIDER = "sb3pg_trpo:{}+policy_kwargs=dict(log_std_init=0.0)"
 TIANSHOU = "tianshou_trpo:{}"
-NAMES = {OURS: "ours TRPO", CONTRIB: "sb3-contrib TRPO", WIDER: "ours TRPO, log_std_init 0", TIANSHOU: "Tianshou TRPO"}
+#: Tianshou's return scaling in place of VecNormalize's reward scaling (issue 25's candidate)
+RETURN_SCALING = "sb3pg_trpo:{}+return_scaling=True+normalize=dict(norm_obs=True, norm_reward=False)"
+NAMES = {OURS: "ours TRPO", CONTRIB: "sb3-contrib TRPO", WIDER: "ours TRPO, log_std_init 0", TIANSHOU: "Tianshou TRPO",
+         RETURN_SCALING: "ours TRPO, return scaling"}
+#: The tasks the return-scaling candidate ran on
+RETURN_SCALING_ENVS = ["HalfCheetah-v5", "Hopper-v5", "InvertedPendulum-v5", "InvertedDoublePendulum-v5"]
 STEPS = range(100_000, 1_000_001, 100_000)
 STRETCHES = [(100_000, 300_000), (600_000, 1_010_000)]
 SEEDS = [0, 1, 2, 3, 4]

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 import torch as th
 from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.utils import obs_as_tensor
 from stable_baselines3.common.vec_env import VecNormalize
 
@@ -92,6 +93,9 @@ def test_episode_returns_logs_and_evaluation_stay_the_envs_own():
     episodes = list(model.ep_info_buffer)
     assert episodes and all(episode["r"] == episode["l"] for episode in episodes)
     assert isinstance(model.get_env(), RewardScale)
+    # SB3's evaluation reads Monitor's episodes, under the wrapper too
+    returns, lengths = evaluate_policy(model, model.get_env(), n_eval_episodes=3, return_episode_rewards=True)
+    assert returns == [float(length) for length in lengths]
 
 
 def test_the_scale_is_logged_under_train():
