@@ -51,9 +51,13 @@ RETURN_SCALING_ENVS = ["HalfCheetah-v5", "Hopper-v5", "InvertedPendulum-v5", "In
 STEPS = range(100_000, 1_000_001, 100_000)
 STRETCHES = [(100_000, 300_000), (600_000, 1_010_000)]
 SEEDS = [0, 1, 2, 3, 4]
-#: Tianshou's published TRPO scores (its MuJoCo README: the best point, within 1M steps, of the mean
-#: curve of 10 seeds' test returns; gym -v3 envs), where the stored copies give them
-TIANSHOU_PUBLISHED = {"HalfCheetah-v5": 4471.0, "Hopper-v5": 2046.0, "Walker2d-v5": 3827.0, "Ant-v5": 2867.0}
+#: Tianshou's published TRPO scores (the TRPO table of its examples/mujoco/README.md: the best point,
+#: within 1M steps, of the mean curve of 10 seeds' test returns; gym -v3 envs, -v2 for Reacher and the pendulums)
+TIANSHOU_PUBLISHED = {"HalfCheetah-v5": 4471.2, "Hopper-v5": 2046.0, "Walker2d-v5": 3826.7, "Ant-v5": 2866.7,
+                      "Swimmer-v5": 40.9, "Humanoid-v5": 810.1, "Reacher-v5": -5.1, "InvertedPendulum-v5": 1000.0,
+                      "InvertedDoublePendulum-v5": 8435.2}
+#: Its published NPG scores (the NPG table of the same README, the same metric)
+TIANSHOU_PUBLISHED_NPG = {"HalfCheetah-v5": 3485.2, "Hopper-v5": 1915.2}
 SUITE = ["HalfCheetah-v5", "Hopper-v5", "Walker2d-v5", "Ant-v5", "Swimmer-v5", "Reacher-v5", "InvertedPendulum-v5",
          "InvertedDoublePendulum-v5", "Humanoid-v5"]
 #: sb3-contrib's published TRPO scores (its docs' results table), the normalisation's 1
@@ -151,8 +155,8 @@ def mean_evaluation(found: dict[int, dict]) -> str:
 def others() -> None:
     """Ours NPG and VanillaPG against Tianshou's NPG and REINFORCE (their examples' settings), final AverageReturn"""
     print("| task | ours | Tianshou | seeds | ours: IQM [95% CI] | Tianshou: IQM [95% CI] | P(ours > Tianshou) [95% CI] "
-          "| verdict |")
-    print("|---|---|---|---|---|---|---|---|")
+          "| verdict | mean final evaluation, ours / Tianshou | Tianshou's published |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for env in ("HalfCheetah-v5", "Hopper-v5"):
         for mine, theirs in (("sb3pg_npg:{}", "tianshou_npg:{}"), ("sb3pg_vpg:{}", "tianshou_reinforce:{}")):
             a_runs, b_runs = runs(mine, env), runs(theirs, env)
@@ -160,8 +164,10 @@ def others() -> None:
                 continue
             a, b = [final_return(r) for r in a_runs.values()], [final_return(r) for r in b_runs.values()]
             c = comparison_of(a, b)
+            published = TIANSHOU_PUBLISHED_NPG.get(env) if theirs.startswith("tianshou_npg") else None
             print(f"| {env} | {mine.split(':')[0]} | {theirs.split(':')[0]} | {len(a)} / {len(b)} | {iqm_text(a, 0)} | "
-                  f"{iqm_text(b, 0)} | {format_interval(c['p'], c['low'], c['high'], 2)} | {c['verdict'] or '-'} |")
+                  f"{iqm_text(b, 0)} | {format_interval(c['p'], c['low'], c['high'], 2)} | {c['verdict'] or '-'} | "
+                  f"{mean_evaluation(a_runs)} / {mean_evaluation(b_runs)} | {f'{published:.0f}' if published else '-'} |")
 
 
 def random_scores() -> dict[str, float]:

@@ -39,6 +39,11 @@ def test_the_examples_settings_are_built():
     reinforce = build("tianshou_reinforce", "Hopper-v5", 1_000_000)
     assert reinforce.discounted_return_computation.return_standardization
     assert reinforce.policy.action_bound_method == "tanh" and trpo.policy.action_bound_method == "clip"
+    # Clipped to [-1, 1], then scaled to the box: on Humanoid's [-0.4, 0.4], a raw 1 is the bound 0.4
+    assert trpo.policy.action_scaling
+    humanoid = build("tianshou_trpo", "Humanoid-v5", 1_000_000)
+    np.testing.assert_allclose(humanoid.policy.map_action(np.array([[1.5] * 17, [-0.5] * 17])),
+                               np.array([[0.4] * 17, [-0.2] * 17]), rtol=1e-6)
 
 
 def test_a_peer_run_writes_our_progress_columns_and_is_evaluated(tmp_path):

@@ -15,7 +15,8 @@ full-batch update per collect; a 64-64 tanh actor with a state-independent log-s
 the same 64-64 tanh critic, fitted by 20 full-batch Adam steps per update at 1e-3, decayed
 linearly to 0 over the run; gamma 0.99, GAE 0.95, return scaling (value targets over a running
 std of returns), advantage normalisation; observations normalised by a running mean and std of
-the training envs (frozen for evaluation); Gaussian means unbounded, actions clipped to the box.
+the training envs (frozen for evaluation); Gaussian means unbounded, actions clipped to [-1, 1] and
+scaled to the box (the std is relative to its half-range).
 TRPO: max KL 0.01, backtracking by 0.8 at most 10 times; NPG: a natural step of fixed size 0.1.
 REINFORCE: 10 training envs, 2048 steps a collect, Adam 1e-3 on the actor (decayed linearly),
 standardised discounted returns, no critic, actions squashed by tanh.
