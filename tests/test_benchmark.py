@@ -299,7 +299,7 @@ def test_algos_times_envs_with_a_config_folder(tmp_path, monkeypatch):
         main(["--algos", "trpo", "--out", str(tmp_path / "out")])
 
 
-def _manual_returns(model, env_id, seed, n_episodes, obs_rms=None, clip_obs=10.0, epsilon=1e-8):
+def _manual_returns(model, env_id, seed, n_episodes, obs_rms=None, clip_obs=10.0, epsilon=1e-8, rescaled=False):
     # An independent evaluation: a plain gymnasium loop, the VecEnv's seeding (seed, then no reseed)
     import gymnasium as gym
 
@@ -312,6 +312,9 @@ def _manual_returns(model, env_id, seed, n_episodes, obs_rms=None, clip_obs=10.0
             if obs_rms is not None:
                 obs = np.clip((obs - obs_rms.mean) / np.sqrt(obs_rms.var + epsilon), -clip_obs, clip_obs).astype(np.float32)
             action, _ = model.predict(obs, deterministic=True)
+            if rescaled:  # from the model's [-1, 1] to the env's box
+                low, high = env.action_space.low, env.action_space.high
+                action = low + (np.asarray(action) + 1.0) * 0.5 * (high - low)
             obs, reward, terminated, truncated, _ = env.step(action)
             total += float(reward)
             done = terminated or truncated
@@ -319,8 +322,12 @@ def _manual_returns(model, env_id, seed, n_episodes, obs_rms=None, clip_obs=10.0
     return returns
 
 
+RESCALED = "+env_wrapper={'gymnasium.wrappers.RescaleAction': {'min_action': -1.0, 'max_action': 1.0}}"
+
+
 @pytest.mark.parametrize("spec", ["sb3pg_trpo:CartPole-v1+n_envs=1+n_steps=64",
-                                  "trpo:Pendulum-v1+n_envs=1+n_steps=64+normalize=True"])
+                                  "trpo:Pendulum-v1+n_envs=1+n_steps=64+normalize=True",
+                                  "sb3pg_trpo:Pendulum-v1+n_envs=1+n_steps=64" + RESCALED])
 def test_evaluation_of_the_final_policy(tmp_path, spec):
     import pickle
 
@@ -340,7 +347,8 @@ def test_evaluation_of_the_final_policy(tmp_path, spec):
     stats = model_path.parent / parsed.env / "vecnormalize.pkl"
     obs_rms = pickle.loads(stats.read_bytes()).obs_rms if "normalize" in spec else None
     assert stats.exists() == ("normalize" in spec)
-    expected = _manual_returns(model, parsed.env, 10_000 + 3, 3, obs_rms)
+    # A run trained through rl-zoo's env_wrapper is evaluated through it: here its actions in [-1, 1], scaled to the box
+    expected = _manual_returns(model, parsed.env, 10_000 + 3, 3, obs_rms, rescaled="RescaleAction" in spec)
     np.testing.assert_allclose(evaluation["returns"], expected, rtol=1e-5)
     assert evaluation["mean_return"] == pytest.approx(np.mean(expected))
     table = (tmp_path / "summary.md").read_text()

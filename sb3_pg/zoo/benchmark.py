@@ -219,7 +219,7 @@ def evaluate_run(out: Path, spec: Spec, seed: int, n_episodes: int) -> dict:
                                               EVALUATION_SEED_OFFSET + seed)
         return _write_evaluation(path, n_episodes, peer_returns, peer_lengths)
     import yaml
-    from rl_zoo3.utils import ALGOS
+    from rl_zoo3.utils import ALGOS, get_wrapper_class
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import VecNormalize
 
@@ -229,9 +229,11 @@ def evaluate_run(out: Path, spec: Spec, seed: int, n_episodes: int) -> dict:
     (model_path,) = folder.glob(f"zoo/*/*/{spec.env}.zip")
     config = yaml.load((model_path.parent / spec.env / "config.yml").read_text(), Loader=yaml.UnsafeLoader)
     hyperparams = dict(config)
-    if any(hyperparams.get(key) for key in ("env_wrapper", "frame_stack", "vec_env_wrapper")):
-        raise UsageError(f"{spec.label}: --eval-episodes does not rebuild env wrappers (env_wrapper, frame_stack)")
-    env = make_vec_env(spec.env, n_envs=1, seed=EVALUATION_SEED_OFFSET + seed, env_kwargs=hyperparams.get("env_kwargs"))
+    if any(hyperparams.get(key) for key in ("frame_stack", "vec_env_wrapper")):
+        raise UsageError(f"{spec.label}: --eval-episodes does not rebuild vec-env wrappers (frame_stack, vec_env_wrapper)")
+    # The run's own env wrappers (rl-zoo's env_wrapper, e.g. RescaleAction), as it trained
+    env = make_vec_env(spec.env, n_envs=1, seed=EVALUATION_SEED_OFFSET + seed, env_kwargs=hyperparams.get("env_kwargs"),
+                       wrapper_class=get_wrapper_class(hyperparams))
     stats = model_path.parent / spec.env / "vecnormalize.pkl"
     if stats.exists():
         env = VecNormalize.load(str(stats), env)
