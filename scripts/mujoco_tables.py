@@ -46,8 +46,14 @@ TIANSHOU = "tianshou_trpo:{}"
 RETURN_SCALING = "sb3pg_trpo:{}+return_scaling=True+normalize=dict(norm_obs=True, norm_reward=False)"
 NAMES = {OURS: "ours TRPO", CONTRIB: "sb3-contrib TRPO", WIDER: "ours TRPO, log_std_init 0", TIANSHOU: "Tianshou TRPO",
          RETURN_SCALING: "ours TRPO, return scaling"}
-#: The tasks the return-scaling candidate ran on
-RETURN_SCALING_ENVS = ["HalfCheetah-v5", "Hopper-v5", "InvertedPendulum-v5", "InvertedDoublePendulum-v5"]
+#: InvertedPendulum's entry before it acted in [-1, 1] (issue 25): the env's units, [-3, 3]
+PREVIOUS = "sb3pg_trpo:{}+env_wrapper=None"
+NAMES[PREVIOUS] = "ours TRPO, env's action units"
+#: Humanoid's trial of acting in [-1, 1] as Tianshou does (its box is [-0.4, 0.4])
+UNIT_BOX = "sb3pg_trpo:{}+env_wrapper={{'gymnasium.wrappers.RescaleAction': {{'min_action': -1.0, 'max_action': 1.0}}}}"
+NAMES[UNIT_BOX] = "ours TRPO, actions in [-1, 1]"
+#: The tasks the return-scaling candidate ran on, each against our entry in the same action units
+RETURN_SCALING_ENVS = ["HalfCheetah-v5", "Hopper-v5", "InvertedDoublePendulum-v5"]
 STEPS = range(100_000, 1_000_001, 100_000)
 STRETCHES = [(100_000, 300_000), (600_000, 1_010_000)]
 SEEDS = [0, 1, 2, 3, 4]
@@ -87,6 +93,8 @@ def comparison(first: str, second: str, envs: list[str]) -> None:
         ours, theirs = runs(first, env), runs(second, env)
         seeds = sorted(set(ours) & set(theirs))
         for name, measure in (("final AverageReturn", final_return), ("evaluation", evaluation)):
+            if measure is evaluation and not all(found[s].get("evaluation") for found in (ours, theirs) for s in seeds):
+                continue  # a run still to be evaluated
             a, b = [measure(ours[s]) for s in seeds], [measure(theirs[s]) for s in seeds]
             c = comparison_of(a, b)
             cells = [iqm_text(a, 0), iqm_text(b, 0), format_interval(c["p"], c["low"], c["high"], 2), c["verdict"]]
@@ -168,6 +176,18 @@ def others() -> None:
             print(f"| {env} | {mine.split(':')[0]} | {theirs.split(':')[0]} | {len(a)} / {len(b)} | {iqm_text(a, 0)} | "
                   f"{iqm_text(b, 0)} | {format_interval(c['p'], c['low'], c['high'], 2)} | {c['verdict'] or '-'} | "
                   f"{mean_evaluation(a_runs)} / {mean_evaluation(b_runs)} | {f'{published:.0f}' if published else '-'} |")
+
+
+def candidates() -> None:
+    """Issue 25's candidates against our entry, 5 seeds each: return scaling; acting in [-1, 1] (InvertedPendulum, Humanoid)"""
+    comparison(RETURN_SCALING, OURS, RETURN_SCALING_ENVS)
+    print()
+    comparison(RETURN_SCALING, PREVIOUS, ["InvertedPendulum-v5"])
+    print()
+    comparison(OURS, PREVIOUS, ["InvertedPendulum-v5"])
+    if runs(UNIT_BOX, "Humanoid-v5"):
+        print()
+        comparison(UNIT_BOX, OURS, ["Humanoid-v5"])
 
 
 def random_scores() -> dict[str, float]:
@@ -287,5 +307,7 @@ if __name__ == "__main__":
     suite()
     print()
     others()
+    print()
+    candidates()
     print()
     aggregates()

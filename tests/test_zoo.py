@@ -6,6 +6,7 @@ import sys
 import zipfile
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
 import optuna
 import pytest
@@ -284,7 +285,26 @@ def test_mujoco_default_entries_are_tianshous_settings_translated(algo):
                 for key, value in entry.items()}
 
     for env_id in TIANSHOU_MUJOCO_ENVS:
-        assert schedules_parsed(ours[env_id]) == expected, env_id
+        entry = dict(ours[env_id])
+        if (algo, env_id) in ACTING_IN_UNIT_BOX:
+            # Tianshou's action scaling: the policy acts in [-1, 1], the wrapper scales to the box
+            assert entry.pop("env_wrapper") == {"gymnasium.wrappers.RescaleAction": {"min_action": -1.0, "max_action": 1.0}}
+            box = gym.make(env_id).action_space
+            assert not (np.all(box.low == -1) and np.all(box.high == 1)), env_id
+        assert schedules_parsed(entry) == expected, env_id
+
+
+#: Where an entry acts in [-1, 1] as Tianshou does (its box is not [-1, 1]) on the evidence of 5 seeds
+#: (docs/benchmarks.md, issue 25): TRPO on InvertedPendulum; Humanoid's trial is under way
+ACTING_IN_UNIT_BOX = {("sb3pg_trpo", "InvertedPendulum-v5")}
+
+
+def test_an_entry_acting_in_the_unit_box_trains_and_plays_in_it(tmp_path):
+    main(["train", "--algo", "sb3pg_trpo", "--env", "InvertedPendulum-v5", "-n", "1024", "-f", str(tmp_path),
+              "--seed", "0", "-params", "n_envs:2", "n_steps:512", "--eval-freq", "-1"])
+    (model_path,) = tmp_path.glob("sb3pg_trpo/*/InvertedPendulum-v5.zip")
+    model = TRPO.load(model_path)
+    assert model.action_space.low.tolist() == [-1.0] and model.action_space.high.tolist() == [1.0]
 
 
 @pytest.mark.parametrize("algo", ["sb3pg_trpo", "sb3pg_npg", "sb3pg_vpg"])

@@ -211,7 +211,15 @@ Walker2d-v5: *tianshou-trpo
 Ant-v5: *tianshou-trpo
 # The rest of Tianshou's MuJoCo table (its examples use this one setting for every task)
 Reacher-v5: *tianshou-trpo
-InvertedPendulum-v5: *tianshou-trpo
+# Tianshou acts in [-1, 1] and scales to the box (its action_scaling); InvertedPendulum's box is
+# [-3, 3]: acting in [-1, 1] too (RescaleAction) ended ahead of acting in the env's units, 5 seeds
+# (final AverageReturn IQM 904 against 251: docs/benchmarks.md, issue 25). Humanoid's ([-0.4, 0.4]) is on trial
+InvertedPendulum-v5:
+  <<: *tianshou-trpo
+  env_wrapper:
+    gymnasium.wrappers.RescaleAction:
+      min_action: -1.0
+      max_action: 1.0
 InvertedDoublePendulum-v5: *tianshou-trpo
 Humanoid-v5: *tianshou-trpo
 
