@@ -122,7 +122,15 @@ sb3-pg benchmark --out $B/mujoco --n-jobs $JOBS --seeds 0 1 2 3 4 --x-axis times
 # norm_reward=False), the one algorithmic difference left between the two TRPOs, 5 seeds
 RS="+return_scaling=True+normalize=dict(norm_obs=True, norm_reward=False)"
 sb3-pg benchmark --out $B/mujoco --n-jobs $JOBS --seeds 0 1 2 3 4 --x-axis timesteps --eval-episodes 10 \
-  --runs "sb3pg_trpo:HalfCheetah-v5$RS" "sb3pg_trpo:Hopper-v5$RS" "sb3pg_trpo:InvertedPendulum-v5$RS"
+  --runs "sb3pg_trpo:HalfCheetah-v5$RS" "sb3pg_trpo:Hopper-v5$RS" "sb3pg_trpo:InvertedPendulum-v5$RS" \
+  "sb3pg_trpo:InvertedDoublePendulum-v5$RS"
+# Acting in [-1, 1] as Tianshou does (RescaleAction): InvertedPendulum's entry now does (its runs are the
+# SUITE's above); the entry before it, in the env's units; Humanoid's trial. sb3-contrib's batch and critic
+# (rl-zoo's tuned entry translated) on Hopper
+RA="+env_wrapper={'gymnasium.wrappers.RescaleAction': {'min_action': -1.0, 'max_action': 1.0}}"
+sb3-pg benchmark --out $B/mujoco --n-jobs $JOBS --seeds 0 1 2 3 4 --x-axis timesteps --eval-episodes 10 \
+  --checkpoint-freq 250000 --runs "sb3pg_trpo:InvertedPendulum-v5+env_wrapper=None" "sb3pg_trpo:Humanoid-v5$RA" \
+  "sb3pg_trpo:Hopper-v5@$Z/sb3pg_trpo.yml"
 # Training FPS, ours against Tianshou's TRPO, in turn in one command (the other runs paused)
 python scripts/fps_vs_tianshou.py Hopper-v5 --steps 102400 --rounds 3 --out $B/fps_vs_tianshou
 
