@@ -78,6 +78,19 @@ for env in HalfCheetah-v5 Hopper-v5 Walker2d-v5 Ant-v5 Swimmer-v5 Reacher-v5 Inv
   RUNS+=(tianshou_trpo:$env)
   PAIRS+=(--compare sb3pg_trpo:$env tianshou_trpo:$env)
 done
+# Tianshou's NPG and REINFORCE beside ours; issue 25's candidates: return scaling, acting in [-1, 1]
+# (InvertedPendulum's entry before it, Humanoid's trial), sb3-contrib's batch and critic on Hopper
+RS="+return_scaling=True+normalize=dict(norm_obs=True, norm_reward=False)"
+RA="+env_wrapper={'gymnasium.wrappers.RescaleAction': {'min_action': -1.0, 'max_action': 1.0}}"
+for env in HalfCheetah-v5 Hopper-v5; do
+  RUNS+=(tianshou_npg:$env tianshou_reinforce:$env)
+  PAIRS+=(--compare sb3pg_npg:$env tianshou_npg:$env --compare sb3pg_vpg:$env tianshou_reinforce:$env)
+done
+for env in HalfCheetah-v5 Hopper-v5 InvertedPendulum-v5 InvertedDoublePendulum-v5; do
+  RUNS+=("sb3pg_trpo:$env$RS")
+done
+RUNS+=("sb3pg_trpo:InvertedPendulum-v5+env_wrapper=None" "sb3pg_trpo:Humanoid-v5$RA")
+PAIRS+=(--compare sb3pg_trpo:InvertedPendulum-v5 "sb3pg_trpo:InvertedPendulum-v5+env_wrapper=None")
 $S --out $B/mujoco --x-axis timesteps --eval-episodes 10 --seeds 0 1 2 3 4 --runs "${RUNS[@]}" "${PAIRS[@]}"
 python scripts/mujoco_tables.py
 $S --out $B/batched_rollout --x-axis timesteps \
