@@ -299,9 +299,9 @@ def test_mujoco_default_entries_are_tianshous_settings_translated(algo):
 ACTING_IN_UNIT_BOX = {("sb3pg_trpo", "InvertedPendulum-v5")}
 
 
-def test_an_entry_acting_in_the_unit_box_trains_and_plays_in_it(tmp_path):
+def test_an_entry_acting_in_the_unit_box_trains_and_saves_in_it(tmp_path):
     main(["train", "--algo", "sb3pg_trpo", "--env", "InvertedPendulum-v5", "-n", "1024", "-f", str(tmp_path),
-              "--seed", "0", "-params", "n_envs:2", "n_steps:512", "--eval-freq", "-1"])
+          "--seed", "0", "-params", "n_envs:2", "n_steps:512", "--eval-freq", "-1"])
     (model_path,) = tmp_path.glob("sb3pg_trpo/*/InvertedPendulum-v5.zip")
     model = TRPO.load(model_path)
     assert model.action_space.low.tolist() == [-1.0] and model.action_space.high.tolist() == [1.0]

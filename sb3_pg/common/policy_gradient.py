@@ -20,7 +20,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.policies import ActorCriticCnnPolicy, ActorCriticPolicy, BasePolicy, MultiInputActorCriticPolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, RolloutBufferSamples, Schedule
 from stable_baselines3.common.utils import explained_variance
-from stable_baselines3.common.vec_env import VecEnv, unwrap_vec_normalize
+from stable_baselines3.common.vec_env import VecEnv, unwrap_vec_normalize, unwrap_vec_wrapper
 from torch import nn
 
 from sb3_pg.common.arguments import (
@@ -37,7 +37,7 @@ from sb3_pg.common.episode_clock import EpisodeClock
 from sb3_pg.common.flat import assign_flat_parameters, flat_parameters
 from sb3_pg.common.overlapped_fit import OverlappedCriticFit, overlap_blocker, worker_blocker
 from sb3_pg.common.policy_parts import widen_critic_input
-from sb3_pg.common.return_scaling import ReturnScaler, RewardScale, reward_scale_wrapper
+from sb3_pg.common.return_scaling import ReturnScaler, RewardScale
 from sb3_pg.common.schedules import StepSizeSchedule, as_schedule
 from sb3_pg.common.surrogate import PolicyBatch, policy_batch, surrogate_and_kl
 
@@ -277,7 +277,7 @@ class PolicyGradientBase(RolloutCollection):
 
     def _with_reward_scale(self, env: VecEnv) -> VecEnv:
         """:return: ``env`` under a :class:`~sb3_pg.common.return_scaling.RewardScale` (itself where it has one)"""
-        if reward_scale_wrapper(env) is not None:
+        if unwrap_vec_wrapper(env, RewardScale) is not None:
             return env
         normalize = unwrap_vec_normalize(env)
         if normalize is not None and normalize.norm_reward:
@@ -290,7 +290,7 @@ class PolicyGradientBase(RolloutCollection):
         """The collector's rollout; with ``return_scaling``, at this batch's return scale, updated after it."""
         if not self.return_scaling:
             return super().collect_rollouts(env, callback, rollout_buffer, n_rollout_steps)
-        wrapper = reward_scale_wrapper(env)
+        wrapper = unwrap_vec_wrapper(env, RewardScale)
         if wrapper is None:
             raise ValueError("return_scaling=True needs the model's own env (model.get_env()), which divides the rewards")
         scale = wrapper.scale = self.return_scaler.scale
@@ -481,6 +481,6 @@ class PolicyGradientBase(RolloutCollection):
         if isinstance(log_std, nn.Parameter):
             self.logger.record("train/std", th.exp(log_std).mean().item())
         if self.return_scaling:  # the scale of this batch's rewards and targets
-            self.logger.record("train/return_scale", reward_scale_wrapper(self.env).scale)  # type: ignore[union-attr,arg-type]
+            self.logger.record("train/return_scale", unwrap_vec_wrapper(self.env, RewardScale).scale)  # type: ignore[union-attr,arg-type]
         self.logger.record("train/skipped_policy_steps", self.n_skipped_policy_steps)
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")

@@ -64,11 +64,3 @@ class ReturnScaler:
         if returns.size and np.all(np.isfinite(returns)):
             self.return_rms.update(returns)
 
-
-def reward_scale_wrapper(env: VecEnv) -> RewardScale | None:
-    """:return: the :class:`RewardScale` among ``env``'s wrappers, if there is one"""
-    while isinstance(env, VecEnvWrapper):
-        if isinstance(env, RewardScale):
-            return env
-        env = env.venv
-    return None
