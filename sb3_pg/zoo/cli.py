@@ -26,7 +26,7 @@ import sys
 import types
 from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 from sb3_pg.zoo.config import EXPERIMENTS, UsageError, closest, experiment
 
@@ -59,6 +59,8 @@ def _pre_parser() -> argparse.ArgumentParser:
     parser.add_argument("--experiment")
     parser.add_argument("--progress-csv", action="store_true")
     parser.add_argument("--checkpoint-freq", type=int, default=0)
+    parser.add_argument("--env-processes", type=int, default=1)
+    parser.add_argument("--vec-env")
     return parser
 
 
@@ -82,14 +84,29 @@ def _check_env(env_id: str, gym_packages: list[str]) -> None:
         raise UsageError(f"unknown environment {env_id!r}{closest(env_id, list(gym.envs.registry))}")
 
 
-def _train_argv(argv: list[str]) -> tuple[list[str], bool, int]:
+class TrainOptions(NamedTuple):
+    """``sb3-pg train``'s own flags (rl_zoo3's train does not know them)"""
+
+    progress_csv: bool
+    checkpoint_freq: int
+    env_processes: int
+
+
+def _train_argv(argv: list[str]) -> tuple[list[str], TrainOptions]:
     """
     :return: rl_zoo3 train's argv, with ``--experiment`` expanded and algo, env and config
-        checked; whether ``--progress-csv`` was given, and ``--checkpoint-freq`` (ours, not rl_zoo3's)
+        checked, and our own flags
     """
     known, rest = _pre_parser().parse_known_args(argv)
     if known.checkpoint_freq < 0:
         raise UsageError(f"--checkpoint-freq must be >= 0 (0: no checkpoints), got {known.checkpoint_freq}")
+    if known.env_processes < 1:
+        raise UsageError(f"--env-processes must be >= 1 (1: every env in this process), got {known.env_processes}")
+    if known.env_processes > 1 and known.vec_env not in (None, "dummy"):
+        raise UsageError(f"--env-processes {known.env_processes} steps the envs in its own processes: it cannot go with "
+                         f"--vec-env {known.vec_env}")
+    if known.vec_env is not None:
+        rest += ["--vec-env", known.vec_env]
     if known.experiment is not None:
         chosen = experiment(known.experiment)
         for flag, given, wanted in (("--algo", known.algo, chosen.algo), ("--env", known.env, chosen.env)):
@@ -109,7 +126,7 @@ def _train_argv(argv: list[str]) -> tuple[list[str], bool, int]:
             rebuilt += [flag, value]
     if known.gym_packages:
         rebuilt += ["--gym-packages", *known.gym_packages]
-    return rebuilt, known.progress_csv, known.checkpoint_freq
+    return rebuilt, TrainOptions(known.progress_csv, known.checkpoint_freq, known.env_processes)
 
 
 def train(argv: list[str]) -> None:
@@ -127,10 +144,12 @@ def train(argv: list[str]) -> None:
               "  --experiment NAME  a thesis experiment (sets --algo, --env, -conf; `sb3-pg experiments` lists them)\n"
               "  --progress-csv     also write every logged value, per iteration, to progress.csv in the run folder\n"
               "  --checkpoint-freq STEPS  a checkpoint at most every STEPS steps; the same command after a kill\n"
-              "                     resumes the latest run folder from it (sb3_pg.zoo.checkpoints)\n")
-    zoo_argv, progress_csv, checkpoint_freq = _train_argv(argv)
+              "                     resumes the latest run folder from it (sb3_pg.zoo.checkpoints)\n"
+              "  --env-processes N  step the envs in N processes, this one included, each its share in turn\n"
+              "                     (sb3_pg.common.split_vec_env.SplitVecEnv; 1, the default: rl_zoo3's --vec-env)\n")
+    zoo_argv, options = _train_argv(argv)
     # rl_zoo3's train() has no hook for its manager class: the module-level name it looks up is the hook
-    rl_zoo3.train.ExperimentManager = SB3PGExperimentManager.with_options(progress_csv, checkpoint_freq)  # type: ignore[misc]
+    rl_zoo3.train.ExperimentManager = SB3PGExperimentManager.with_options(*options)  # type: ignore[misc]
     _run_with_argv("train", zoo_argv, rl_zoo3.train.train)
 
 

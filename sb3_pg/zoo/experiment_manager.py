@@ -16,8 +16,10 @@ from sb3_contrib.common.maskable.callbacks import MaskableEvalCallback
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import ProgressBarCallback
 from stable_baselines3.common.logger import KVWriter, make_output_format
+from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_pg.common.arguments import InvalidArgumentError, InvalidArgumentTypeError
+from sb3_pg.common.split_vec_env import SplitVecEnv
 from sb3_pg.zoo import CONTRIB_ALGOS, MASKABLE_ALGOS, ZOO_ALGOS
 from sb3_pg.zoo.checkpoints import (
     AppendingCSVOutputFormat,
@@ -77,21 +79,29 @@ class SB3PGExperimentManager(ExperimentManager):
     also written, once per iteration, to ``progress.csv`` in the run folder. With
     ``checkpoint_freq``, a checkpoint is taken at most every ``checkpoint_freq`` steps
     (:mod:`sb3_pg.zoo.checkpoints`), and the same command after a kill resumes the latest run
-    folder of the algorithm and env from its checkpoint instead of starting a new one.
+    folder of the algorithm and env from its checkpoint instead of starting a new one. With
+    ``env_processes`` above 1, the training envs step in that many processes
+    (:class:`~sb3_pg.common.split_vec_env.SplitVecEnv`; the evaluation envs in this process).
     """
 
-    #: ``progress_csv`` and ``checkpoint_freq`` when the constructor is not given them (see :meth:`with_options`)
+    #: ``progress_csv``, ``checkpoint_freq`` and ``env_processes`` when the constructor is not given them
+    #: (see :meth:`with_options`)
     default_progress_csv: ClassVar[bool] = False
     default_checkpoint_freq: ClassVar[int] = 0
+    default_env_processes: ClassVar[int] = 1
 
     def __init__(self, args, algo: str, env_id: str, *positional, config: str | None = None,
-                 progress_csv: bool | None = None, checkpoint_freq: int | None = None, **kwargs):
+                 progress_csv: bool | None = None, checkpoint_freq: int | None = None, env_processes: int | None = None,
+                 **kwargs):
         if config is None and (algo in ZOO_ALGOS or algo in CONTRIB_ALGOS):
             config = str(default_config(algo))
         kwargs["config"] = config
         super().__init__(args, algo, env_id, *positional, **kwargs)
         self.progress_csv = self.default_progress_csv if progress_csv is None else progress_csv
         self.checkpoint_freq = self.default_checkpoint_freq if checkpoint_freq is None else checkpoint_freq
+        self.env_processes = self.default_env_processes if env_processes is None else env_processes
+        if not isinstance(self.env_processes, int) or self.env_processes < 1:
+            raise UsageError(f"env_processes must be an int >= 1, got {self.env_processes!r}")
         self.resumed: CheckpointState | None = None
         run = resumable_run(Path(self.log_path), str(self.env_name)) if self.checkpoint_freq else None
         if run is not None and not self.optimize_hyperparameters:
@@ -103,9 +113,28 @@ class SB3PGExperimentManager(ExperimentManager):
             self.trained_agent, self.continue_training = str(folder / "model.zip"), True
 
     @classmethod
-    def with_options(cls, progress_csv: bool, checkpoint_freq: int = 0) -> type["SB3PGExperimentManager"]:
+    def with_options(cls, progress_csv: bool, checkpoint_freq: int = 0, env_processes: int = 1) -> type["SB3PGExperimentManager"]:
         """:return: a subclass made with these options by default (rl_zoo3's ``train`` builds its manager itself)"""
-        return type(cls.__name__, (cls,), {"default_progress_csv": progress_csv, "default_checkpoint_freq": checkpoint_freq})
+        return type(cls.__name__, (cls,), {"default_progress_csv": progress_csv, "default_checkpoint_freq": checkpoint_freq,
+                                           "default_env_processes": env_processes})
+
+    def create_envs(self, n_envs: int, eval_env: bool = False, no_log: bool = False) -> VecEnv:
+        """
+        rl_zoo3's envs; with ``env_processes`` above 1, in a :class:`SplitVecEnv`: the training envs
+        over that many processes, the evaluation envs all in this one (SB3's evaluation callback
+        wants both of one type)
+        """
+        if self.env_processes == 1:
+            return super().create_envs(n_envs, eval_env=eval_env, no_log=no_log)
+        n_processes = 1 if eval_env else self.env_processes
+        if n_envs < n_processes:
+            raise UsageError(f"--env-processes {self.env_processes} needs at least as many envs, the entry has n_envs={n_envs}")
+        vec_env_class, vec_env_kwargs = self.vec_env_class, self.vec_env_kwargs
+        self.vec_env_class, self.vec_env_kwargs = SplitVecEnv, {"n_processes": n_processes}
+        try:
+            return super().create_envs(n_envs, eval_env=eval_env, no_log=no_log)
+        finally:
+            self.vec_env_class, self.vec_env_kwargs = vec_env_class, vec_env_kwargs
 
     @property
     def _progress_path(self) -> Path | None:
