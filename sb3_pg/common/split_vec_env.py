@@ -14,6 +14,7 @@ the same observations, rewards, dones and infos (``tests/test_split_vec_env.py``
 
 import multiprocessing as mp
 import pickle
+import time
 import traceback
 import warnings
 from collections.abc import Callable, Sequence
@@ -48,6 +49,7 @@ def _serve(remote: Connection, parent_remote: Connection, env_fns: CloudpickleWr
     envs: DummyVecEnv | None = None
     while True:
         try:
+            _wait_for(remote)
             command, data = remote.recv()
         except EOFError:  # the parent is gone
             break
@@ -72,6 +74,19 @@ def _serve(remote: Connection, parent_remote: Connection, env_fns: CloudpickleWr
 
 class WorkerTraceback(Exception):
     """The traceback of an error raised in a worker process (a traceback does not pickle): the cause of the error raised here"""
+
+
+#: Seconds a process polls a pipe before it blocks on it. A blocked process on a virtual machine can
+#: wait long to be woken (its vCPU halted); between two steps the wait is short, so it polls
+SPIN_SECONDS = 0.002
+
+
+def _wait_for(remote: Connection) -> None:
+    deadline = time.perf_counter() + SPIN_SECONDS
+    while not remote.poll():
+        if time.perf_counter() > deadline:
+            remote.poll(None)
+            return
 
 
 def _sendable(error: Exception) -> tuple[Exception | None, str]:
@@ -173,7 +188,10 @@ class SplitVecEnv(VecEnv):
 
     def _gather(self) -> list[Any]:
         """Each worker's answer to the command sent last; a worker's error is raised here"""
-        answers = [remote.recv() for remote in self.remotes]
+        answers = []
+        for remote in self.remotes:
+            _wait_for(remote)
+            answers.append(remote.recv())
         errors = [payload for status, payload in answers if status == "error"]
         if errors:
             _raise(errors[0])
