@@ -133,6 +133,10 @@ sb3-pg benchmark --out $B/mujoco --n-jobs $JOBS --seeds 0 1 2 3 4 --x-axis times
   "sb3pg_trpo:Hopper-v5@$Z/sb3pg_trpo.yml"
 # Training FPS, ours against Tianshou's TRPO, in turn in one command (the other runs paused)
 python scripts/fps_vs_tianshou.py Hopper-v5 --steps 102400 --rounds 3 --out $B/fps_vs_tianshou
+# ... with each library's env stack alone, and ours with its envs in two processes (--env-processes 2), and where
+# ours goes at that entry
+python scripts/fps_vs_tianshou.py Hopper-v5 --steps 102400 --rounds 3 --env-processes 2 --out $B/fps_vs_tianshou/env_processes
+sb3-pg speed --entries Hopper-v5 --iterations 2 --out $B/fps_vs_tianshou/env_processes
 
 # Invalid-action masking (issue 21): the three maskable algorithms, sb3-contrib's MaskablePPO and our
 # unmasked TRPO on the three masked tasks, their default entries (100k steps), 5 seeds; the tables of
