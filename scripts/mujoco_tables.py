@@ -17,8 +17,14 @@ sb3-contrib's TRPO, each final evaluation normalised per env as (score - random)
 random): 0 is a random policy's return (uniform random actions, 100 episodes, measured once and
 kept in ``mujoco/random_scores.json``), 1 sb3-contrib's published TRPO score (its docs' table:
 rl-zoo's tuned settings, older env versions).
+
+``python scripts/mujoco_tables.py --docs docs/benchmarks.md`` writes the suite tables (``suite()``
+and ``others()``) into docs/benchmarks.md between its two markers instead, and prints nothing else.
 """
 
+import argparse
+import contextlib
+import io
 import json
 import warnings
 from pathlib import Path
@@ -295,7 +301,47 @@ def diagnostics() -> None:
             print(f"| {env}, {NAMES[template]} ({len(found)} seeds) | " + " | ".join(cells) + " |")
 
 
-if __name__ == "__main__":
+#: The lines around the suite tables in docs/benchmarks.md
+SUITE_MARKERS = ("<!-- suite tables: suite() and others() of python scripts/mujoco_tables.py -->",
+                 "<!-- end of the suite tables -->")
+
+
+#: What the docs say before each of the two
+SUITE_LEAD = """Final AverageReturn (the last 100 training episodes at 1M steps), IQM with its 95% bootstrap CI,
+ours against each peer by the rule (`sb3_pg.zoo.statistics`: the probability of improvement and its
+CI); ours with its default entries, Tianshou's TRPO with its example's, sb3-contrib's with rl-zoo's
+tuned entries:
+"""
+OTHERS_LEAD = """Ours NPG and VanillaPG (their default entries) against Tianshou's NPG and REINFORCE (its examples'
+settings; REINFORCE is a different algorithm by design: no critic, 10 envs x 2048 steps, tanh):
+"""
+
+
+def write_suite_tables(markdown: Path) -> None:
+    """Replace what lies between :data:`SUITE_MARKERS` in ``markdown`` with ``suite()`` and ``others()``"""
+    text = markdown.read_text()
+    begin, end = SUITE_MARKERS
+    if text.count(begin) != 1 or text.count(end) != 1:
+        raise SystemExit(f"{markdown} must hold each marker once: {begin!r}, {end!r}")
+    tables = io.StringIO()
+    with contextlib.redirect_stdout(tables):
+        print(SUITE_LEAD)
+        suite()
+        print()
+        print(OTHERS_LEAD)
+        others()
+    head, rest = text.split(begin)
+    _, tail = rest.split(end)
+    markdown.write_text(f"{head}{begin}\n{tables.getvalue()}{end}{tail}")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--docs", type=Path, help="write the suite tables into this markdown file, between its markers")
+    args = parser.parse_args()
+    if args.docs is not None:
+        write_suite_tables(args.docs)
+        return
     comparison(OURS, CONTRIB, ENVS)
     print()
     comparison(WIDER, OURS, ["Hopper-v5", "Walker2d-v5"])
@@ -311,3 +357,7 @@ if __name__ == "__main__":
     candidates()
     print()
     aggregates()
+
+
+if __name__ == "__main__":
+    main()
