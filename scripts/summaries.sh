@@ -93,6 +93,7 @@ RUNS+=("sb3pg_trpo:InvertedPendulum-v5+env_wrapper=None" "sb3pg_trpo:Humanoid-v5
 PAIRS+=(--compare sb3pg_trpo:InvertedPendulum-v5 "sb3pg_trpo:InvertedPendulum-v5+env_wrapper=None")
 $S --out $B/mujoco --x-axis timesteps --eval-episodes 10 --seeds 0 1 2 3 4 --runs "${RUNS[@]}" "${PAIRS[@]}"
 python scripts/mujoco_tables.py
+python scripts/mujoco_tables.py --docs docs/benchmarks.md   # the suite tables, in place
 $S --out $B/batched_rollout --x-axis timesteps \
   --compare sb3pg_trpo:CartPole-v1@$Z/sb3pg_trpo.yml "sb3pg_trpo:CartPole-v1@$Z/sb3pg_trpo.yml+batched_rollout=False"
 # Pendulum's batched runs against SB3's rollout's (trpo_vs_contrib's seeds 0-4)
