@@ -131,6 +131,9 @@ RA="+env_wrapper={'gymnasium.wrappers.RescaleAction': {'min_action': -1.0, 'max_
 sb3-pg benchmark --out $B/mujoco --n-jobs $JOBS --seeds 0 1 2 3 4 --x-axis timesteps --eval-episodes 10 \
   --checkpoint-freq 250000 --runs "sb3pg_trpo:InvertedPendulum-v5+env_wrapper=None" "sb3pg_trpo:Humanoid-v5$RA" \
   "sb3pg_trpo:Hopper-v5@$Z/sb3pg_trpo.yml"
+# Humanoid with every known difference from Tianshou's TRPO removed at once: acting in [-1, 1] and its return scaling
+sb3-pg benchmark --out $B/mujoco --n-jobs $JOBS --seeds 0 1 2 3 4 --x-axis timesteps --eval-episodes 10 \
+  --checkpoint-freq 250000 --runs "sb3pg_trpo:Humanoid-v5$RA$RS"
 # Training FPS, ours against Tianshou's TRPO, in turn in one command (the other runs paused)
 python scripts/fps_vs_tianshou.py Hopper-v5 --steps 102400 --rounds 3 --out $B/fps_vs_tianshou
 # ... with each library's env stack alone, and ours with its envs in two processes (--env-processes 2), and where

@@ -89,7 +89,10 @@ done
 for env in HalfCheetah-v5 Hopper-v5 InvertedPendulum-v5 InvertedDoublePendulum-v5; do
   RUNS+=("sb3pg_trpo:$env$RS")
 done
-RUNS+=("sb3pg_trpo:InvertedPendulum-v5+env_wrapper=None" "sb3pg_trpo:Humanoid-v5$RA")
+RUNS+=("sb3pg_trpo:InvertedPendulum-v5+env_wrapper=None" "sb3pg_trpo:Humanoid-v5$RA" "sb3pg_trpo:Humanoid-v5$RA$RS")
+# sb3-contrib on Swimmer (rl-zoo's one tuned entry of the five)
+RUNS+=(trpo:Swimmer-v5@$Z/trpo.yml)
+PAIRS+=(--compare sb3pg_trpo:Swimmer-v5 trpo:Swimmer-v5@$Z/trpo.yml)
 PAIRS+=(--compare sb3pg_trpo:InvertedPendulum-v5 "sb3pg_trpo:InvertedPendulum-v5+env_wrapper=None")
 $S --out $B/mujoco --x-axis timesteps --eval-episodes 10 --seeds 0 1 2 3 4 --runs "${RUNS[@]}" "${PAIRS[@]}"
 python scripts/mujoco_tables.py
