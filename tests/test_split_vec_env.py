@@ -12,7 +12,6 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
 from sb3_pg import TRPO
 from sb3_pg.common.split_vec_env import SplitVecEnv
-from sb3_pg.zoo.cli import main
 
 #: fork keeps these tests fast; the default start method (forkserver) has a test of its own
 FORK = {"start_method": "fork"}
@@ -160,7 +159,15 @@ def test_n_processes_outside_one_to_the_number_of_envs_is_refused(n_processes):
         SplitVecEnv([lambda: gym.make("CartPole-v1")] * 3, n_processes=n_processes)
 
 
+def _main():
+    pytest.importorskip("rl_zoo3", reason="the sb3-pg command needs the zoo extra")  # (the lowest-versions CI step)
+    from sb3_pg.zoo.cli import main
+
+    return main
+
+
 def test_sb3_pg_train_with_env_processes_trains_in_a_split_vec_env(tmp_path, monkeypatch):
+    main = _main()
     from sb3_pg.zoo.experiment_manager import SB3PGExperimentManager
 
     built = {}
@@ -185,6 +192,7 @@ def test_sb3_pg_train_with_env_processes_trains_in_a_split_vec_env(tmp_path, mon
     (["--env-processes", "3"], "needs at least as many envs, the entry has n_envs=2"),
 ])
 def test_env_processes_that_cannot_be_are_refused(tmp_path, capsys, flags, message):
+    main = _main()
     with pytest.raises(SystemExit) as exit_:
         main(["train", "--algo", "sb3pg_trpo", "--env", "CartPole-v1", "-n", "1024", "-f", str(tmp_path), "--verbose", "0",
               *flags])
