@@ -27,22 +27,6 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 from stable_baselines3.common.vec_env.base_vec_env import CloudpickleWrapper, VecEnvIndices, VecEnvObs, VecEnvStepReturn
 
 
-class _WorkerDummyVecEnv(DummyVecEnv):
-    """``DummyVecEnv`` whose infos are not deep-copied: a worker's step result is pickled to be sent, which copies it"""
-
-    def step_wait(self) -> VecEnvStepReturn:
-        for env_idx in range(self.num_envs):
-            obs, self.buf_rews[env_idx], terminated, truncated, info = self.envs[env_idx].step(self.actions[env_idx])
-            self.buf_dones[env_idx] = terminated or truncated
-            info["TimeLimit.truncated"] = truncated and not terminated
-            if self.buf_dones[env_idx]:
-                info["terminal_observation"] = obs
-                obs, self.reset_infos[env_idx] = self.envs[env_idx].reset()
-            self.buf_infos[env_idx] = info
-            self._save_obs(env_idx, obs)
-        return self._obs_from_buf(), np.copy(self.buf_rews), np.copy(self.buf_dones), list(self.buf_infos)
-
-
 def _serve(remote: Connection, parent_remote: Connection, env_fns: CloudpickleWrapper) -> None:
     """A worker: build its share of the envs, then answer commands until ``close``"""
     parent_remote.close()
@@ -55,7 +39,7 @@ def _serve(remote: Connection, parent_remote: Connection, env_fns: CloudpickleWr
             break
         try:
             if command == "build":
-                envs = _WorkerDummyVecEnv(env_fns.var)
+                envs = DummyVecEnv(env_fns.var)
                 result: Any = None
             elif command == "close":
                 if envs is not None:
