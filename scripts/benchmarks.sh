@@ -117,7 +117,7 @@ sb3-pg benchmark --out $B/mujoco --n-jobs $JOBS --seeds 0 1 2 --x-axis timesteps
   --runs "${SUITE[@]/#/tianshou_trpo:}" tianshou_npg:HalfCheetah-v5 tianshou_npg:Hopper-v5 \
   tianshou_reinforce:HalfCheetah-v5 tianshou_reinforce:Hopper-v5
 sb3-pg benchmark --out $B/mujoco --n-jobs $JOBS --seeds 0 1 2 3 4 --x-axis timesteps --eval-episodes 10 \
-  --runs trpo:Swimmer-v5@$Z/trpo.yml
+  --checkpoint-freq 250000 --runs trpo:Swimmer-v5@$Z/trpo.yml
 # Issue 25 item 4: Tianshou's return scaling in place of VecNormalize's reward scaling (return_scaling=True,
 # norm_reward=False), the one algorithmic difference left between the two TRPOs, 5 seeds
 RS="+return_scaling=True+normalize=dict(norm_obs=True, norm_reward=False)"
