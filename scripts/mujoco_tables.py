@@ -52,15 +52,9 @@ TIANSHOU = "tianshou_trpo:{}"
 RETURN_SCALING = "sb3pg_trpo:{}+return_scaling=True+normalize=dict(norm_obs=True, norm_reward=False)"
 NAMES = {OURS: "ours TRPO", CONTRIB: "sb3-contrib TRPO", WIDER: "ours TRPO, log_std_init 0", TIANSHOU: "Tianshou TRPO",
          RETURN_SCALING: "ours TRPO, return scaling"}
-#: InvertedPendulum's entry before it acted in [-1, 1] (issue 25): the env's units, [-3, 3]
+#: InvertedPendulum's and Humanoid's TRPO entries before they acted in [-1, 1] (issue 25): the env's units
 PREVIOUS = "sb3pg_trpo:{}+env_wrapper=None"
 NAMES[PREVIOUS] = "ours TRPO, env's action units"
-#: Humanoid's trial of acting in [-1, 1] as Tianshou does (its box is [-0.4, 0.4])
-UNIT_BOX = "sb3pg_trpo:{}+env_wrapper={{'gymnasium.wrappers.RescaleAction': {{'min_action': -1.0, 'max_action': 1.0}}}}"
-NAMES[UNIT_BOX] = "ours TRPO, actions in [-1, 1]"
-#: ... with return scaling too: every known difference from Tianshou's TRPO removed at once
-UNIT_BOX_RETURN_SCALING = UNIT_BOX + RETURN_SCALING.removeprefix("sb3pg_trpo:{}")
-NAMES[UNIT_BOX_RETURN_SCALING] = "ours TRPO, actions in [-1, 1], return scaling"
 #: The tasks the return-scaling candidate ran on, each against our entry in the same action units
 RETURN_SCALING_ENVS = ["HalfCheetah-v5", "Hopper-v5", "InvertedDoublePendulum-v5"]
 STEPS = range(100_000, 1_000_001, 100_000)
@@ -190,21 +184,19 @@ def others() -> None:
 def candidates() -> None:
     """
     Issue 25's candidates against our entry, 5 seeds each: return scaling; acting in [-1, 1]
-    (InvertedPendulum, Humanoid); on Humanoid, both (also against Tianshou's TRPO)
+    (InvertedPendulum's and Humanoid's entries now, against the env's units); on Humanoid, return
+    scaling on top (also against Tianshou's TRPO)
     """
     comparison(RETURN_SCALING, OURS, RETURN_SCALING_ENVS)
     print()
     comparison(RETURN_SCALING, PREVIOUS, ["InvertedPendulum-v5"])
     print()
-    comparison(OURS, PREVIOUS, ["InvertedPendulum-v5"])
-    if runs(UNIT_BOX, "Humanoid-v5"):
+    comparison(OURS, PREVIOUS, ["InvertedPendulum-v5", "Humanoid-v5"])
+    if runs(RETURN_SCALING, "Humanoid-v5"):
         print()
-        comparison(UNIT_BOX, OURS, ["Humanoid-v5"])
-    if runs(UNIT_BOX_RETURN_SCALING, "Humanoid-v5"):
+        comparison(RETURN_SCALING, OURS, ["Humanoid-v5"])
         print()
-        comparison(UNIT_BOX_RETURN_SCALING, OURS, ["Humanoid-v5"])
-        print()
-        comparison(UNIT_BOX_RETURN_SCALING, TIANSHOU, ["Humanoid-v5"])
+        comparison(RETURN_SCALING, TIANSHOU, ["Humanoid-v5"])
 
 
 def random_scores() -> dict[str, float]:

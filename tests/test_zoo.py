@@ -295,8 +295,8 @@ def test_mujoco_default_entries_are_tianshous_settings_translated(algo):
 
 
 #: Where an entry acts in [-1, 1] as Tianshou does (its box is not [-1, 1]) on the evidence of 5 seeds
-#: (docs/benchmarks.md, issue 25): TRPO on InvertedPendulum; Humanoid's trial is under way
-ACTING_IN_UNIT_BOX = {("sb3pg_trpo", "InvertedPendulum-v5")}
+#: (docs/benchmarks.md, issue 25): TRPO on InvertedPendulum and Humanoid
+ACTING_IN_UNIT_BOX = {("sb3pg_trpo", "InvertedPendulum-v5"), ("sb3pg_trpo", "Humanoid-v5")}
 
 
 def test_an_entry_acting_in_the_unit_box_trains_and_saves_in_it(tmp_path):

@@ -213,15 +213,17 @@ Ant-v5: *tianshou-trpo
 Reacher-v5: *tianshou-trpo
 # Tianshou acts in [-1, 1] and scales to the box (its action_scaling); InvertedPendulum's box is
 # [-3, 3]: acting in [-1, 1] too (RescaleAction) ended ahead of acting in the env's units, 5 seeds
-# (final AverageReturn IQM 904 against 251: docs/benchmarks.md, issue 25). Humanoid's ([-0.4, 0.4]) is on trial
-InvertedPendulum-v5:
+# (final AverageReturn IQM 904 against 251: docs/benchmarks.md, issue 25)
+InvertedPendulum-v5: &tianshou-trpo-unit-box
   <<: *tianshou-trpo
   env_wrapper:
     gymnasium.wrappers.RescaleAction:
       min_action: -1.0
       max_action: 1.0
 InvertedDoublePendulum-v5: *tianshou-trpo
-Humanoid-v5: *tianshou-trpo
+# Humanoid's box is [-0.4, 0.4]: acting in [-1, 1] ended ahead too, 5 seeds (final AverageReturn IQM
+# 685 against 592, the deterministic evaluation 733 against 577: docs/benchmarks.md, issue 25)
+Humanoid-v5: *tianshou-trpo-unit-box
 
 # rl-zoo 2.9.2's tuned sb3-contrib entry (Swimmer-v4), 2-d action: target_kl and cg_damping x 2
 Swimmer-v5:
