@@ -124,16 +124,16 @@ RS="+return_scaling=True+normalize=dict(norm_obs=True, norm_reward=False)"
 sb3-pg benchmark --out $B/mujoco --n-jobs $JOBS --seeds 0 1 2 3 4 --x-axis timesteps --eval-episodes 10 \
   --runs "sb3pg_trpo:HalfCheetah-v5$RS" "sb3pg_trpo:Hopper-v5$RS" "sb3pg_trpo:InvertedPendulum-v5$RS" \
   "sb3pg_trpo:InvertedDoublePendulum-v5$RS"
-# Acting in [-1, 1] as Tianshou does (RescaleAction): InvertedPendulum's entry now does (its runs are the
-# SUITE's above); the entry before it, in the env's units; Humanoid's trial. sb3-contrib's batch and critic
+# Acting in [-1, 1] as Tianshou does (RescaleAction): InvertedPendulum's and Humanoid's entries now do (their
+# runs are the SUITE's above); the entries before, in the env's units. sb3-contrib's batch and critic
 # (rl-zoo's tuned entry translated) on Hopper
-RA="+env_wrapper={'gymnasium.wrappers.RescaleAction': {'min_action': -1.0, 'max_action': 1.0}}"
 sb3-pg benchmark --out $B/mujoco --n-jobs $JOBS --seeds 0 1 2 3 4 --x-axis timesteps --eval-episodes 10 \
-  --checkpoint-freq 250000 --runs "sb3pg_trpo:InvertedPendulum-v5+env_wrapper=None" "sb3pg_trpo:Humanoid-v5$RA" \
+  --checkpoint-freq 250000 --runs "sb3pg_trpo:InvertedPendulum-v5+env_wrapper=None" "sb3pg_trpo:Humanoid-v5+env_wrapper=None" \
   "sb3pg_trpo:Hopper-v5@$Z/sb3pg_trpo.yml"
-# Humanoid with every known difference from Tianshou's TRPO removed at once: acting in [-1, 1] and its return scaling
+# Humanoid with every known difference from Tianshou's TRPO removed at once: its entry (acting in [-1, 1])
+# with return scaling
 sb3-pg benchmark --out $B/mujoco --n-jobs $JOBS --seeds 0 1 2 3 4 --x-axis timesteps --eval-episodes 10 \
-  --checkpoint-freq 250000 --runs "sb3pg_trpo:Humanoid-v5$RA$RS"
+  --checkpoint-freq 250000 --runs "sb3pg_trpo:Humanoid-v5$RS"
 # Training FPS, ours against Tianshou's TRPO, in turn in one command (the other runs paused)
 python scripts/fps_vs_tianshou.py Hopper-v5 --steps 102400 --rounds 3 --out $B/fps_vs_tianshou
 # ... with each library's env stack alone, and ours with its envs in two processes (--env-processes 2), and where

@@ -79,9 +79,8 @@ for env in HalfCheetah-v5 Hopper-v5 Walker2d-v5 Ant-v5 Swimmer-v5 Reacher-v5 Inv
   PAIRS+=(--compare sb3pg_trpo:$env tianshou_trpo:$env)
 done
 # Tianshou's NPG and REINFORCE beside ours; issue 25's candidates: return scaling, acting in [-1, 1]
-# (InvertedPendulum's entry before it, Humanoid's trial), sb3-contrib's batch and critic on Hopper
+# (InvertedPendulum's and Humanoid's entries before it), sb3-contrib's batch and critic on Hopper
 RS="+return_scaling=True+normalize=dict(norm_obs=True, norm_reward=False)"
-RA="+env_wrapper={'gymnasium.wrappers.RescaleAction': {'min_action': -1.0, 'max_action': 1.0}}"
 for env in HalfCheetah-v5 Hopper-v5; do
   RUNS+=(tianshou_npg:$env tianshou_reinforce:$env)
   PAIRS+=(--compare sb3pg_npg:$env tianshou_npg:$env --compare sb3pg_vpg:$env tianshou_reinforce:$env)
@@ -89,7 +88,8 @@ done
 for env in HalfCheetah-v5 Hopper-v5 InvertedPendulum-v5 InvertedDoublePendulum-v5; do
   RUNS+=("sb3pg_trpo:$env$RS")
 done
-RUNS+=("sb3pg_trpo:InvertedPendulum-v5+env_wrapper=None" "sb3pg_trpo:Humanoid-v5$RA" "sb3pg_trpo:Humanoid-v5$RA$RS")
+RUNS+=("sb3pg_trpo:InvertedPendulum-v5+env_wrapper=None" "sb3pg_trpo:Humanoid-v5+env_wrapper=None" "sb3pg_trpo:Humanoid-v5$RS")
+PAIRS+=(--compare sb3pg_trpo:Humanoid-v5 "sb3pg_trpo:Humanoid-v5+env_wrapper=None")
 # sb3-contrib on Swimmer (rl-zoo's one tuned entry of the five)
 RUNS+=(trpo:Swimmer-v5@$Z/trpo.yml)
 PAIRS+=(--compare sb3pg_trpo:Swimmer-v5 trpo:Swimmer-v5@$Z/trpo.yml)
