@@ -78,7 +78,9 @@ def test_conjugate_gradient_matches_linalg_solve_on_random_spd():
     result = conjugate_gradient(lambda v: matrix @ v, b, max_iter=50, residual_tol=1e-20)
     th.testing.assert_close(result.solution, th.linalg.solve(matrix, b))
     assert result.residual_norm < 1e-8
-    assert result.iterations <= 13  # exact arithmetic needs at most n steps
+    # exact arithmetic needs at most n = 12 steps; rounding costs a few more, how many depends on the
+    # CPU's kernels (13 on an Intel Xeon, 14 on an AMD EPYC)
+    assert result.iterations <= 16
 
 
 def test_conjugate_gradient_matches_solve_on_damped_fisher():

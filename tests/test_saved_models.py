@@ -20,7 +20,9 @@ def test_a_model_saved_before_the_split_loads_acts_and_trains(algo):
     env = make_vec_env("Pendulum-v1", n_envs=2, seed=1)
     model = algo.load(DATA / f"{algo.__name__}_before_split.zip", env=env)
     actions, _ = model.predict(np.array(recorded["obs"], dtype=np.float32), deterministic=True)
-    np.testing.assert_array_equal(actions, np.array(recorded["actions"], dtype=np.float32))
+    # Recorded on another CPU: its matrix kernels may round the last float32 bit differently (seen:
+    # 7e-9 on an AMD EPYC against the Intel Xeon that recorded them); a wrong weight moves far more
+    np.testing.assert_allclose(actions, np.array(recorded["actions"], dtype=np.float32), rtol=1e-6, atol=1e-7)
     assert model.num_timesteps == recorded["num_timesteps"] and model._n_updates == recorded["n_updates"]
     # The saved settings, and the optimizers' state (saved under their old names), in use
     if algo is VanillaPG:
