@@ -150,10 +150,12 @@ def test_batched_rollout_trains_as_sb3s_rollout(algo):
         model.learn(128)
         results.append(th.cat([p.detach().flatten() for p in model.policy.parameters()]))
     # One update: the values' last-bit differences (one batched pass against per-step passes) go
-    # through L-BFGS and CG; over several updates they would grow into different rollouts
+    # through L-BFGS and CG; over several updates they would grow into different rollouts. How far
+    # they go depends on the CPU's kernels (up to 3.8e-4 on an AMD EPYC with the lowest versions);
+    # another batch would move the parameters by the size of the update itself
     assert not th.equal(results[0], th.cat([p.detach().flatten() for p in algo(
         "MlpPolicy", "Pendulum-v1", seed=0, policy_kwargs=dict(net_arch=[16])).policy.parameters()]))
-    th.testing.assert_close(results[0], results[1], rtol=1e-3, atol=1e-4)
+    th.testing.assert_close(results[0], results[1], rtol=1e-2, atol=1e-3)
 
 
 def test_a_callback_that_stops_training_stops_the_batched_rollout_where_sb3s_stops():
