@@ -65,7 +65,6 @@ def _time_steps(step: object, actions: list[np.ndarray]) -> float:
 
 def env_only(env_id: str, steps: int, seed: int) -> dict[str, float]:
     """:return: the FPS of each library's env stack stepped alone ``steps`` times in all, with random actions"""
-    import argparse as _argparse
 
     import gymnasium as gym
     from tianshou.env import DummyVectorEnv, VectorEnvNormObs
@@ -75,7 +74,7 @@ def env_only(env_id: str, steps: int, seed: int) -> dict[str, float]:
 
     register()
     with tempfile.TemporaryDirectory() as folder:
-        manager = SB3PGExperimentManager(_argparse.Namespace(), "sb3pg_trpo", env_id, folder, seed=seed, verbose=0,
+        manager = SB3PGExperimentManager(argparse.Namespace(), "sb3pg_trpo", env_id, folder, seed=seed, verbose=0,
                                          eval_freq=-1)
         model, _ = manager.setup_experiment()  # reads the entry: its n_envs, wrappers and VecNormalize
         ours = manager.create_envs(model.n_envs, no_log=True)
