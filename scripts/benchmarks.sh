@@ -131,7 +131,7 @@ sb3-pg benchmark --out $B/mujoco --n-jobs $JOBS --seeds 0 1 2 3 4 --x-axis times
   --checkpoint-freq 250000 --runs "sb3pg_trpo:InvertedPendulum-v5+env_wrapper=None" "sb3pg_trpo:Humanoid-v5+env_wrapper=None" \
   "sb3pg_trpo:Hopper-v5@$Z/sb3pg_trpo.yml"
 # Humanoid with every known difference from Tianshou's TRPO removed at once: its entry (acting in [-1, 1])
-# with return scaling
+# with return scaling (not run yet: docs/benchmarks.md, Humanoid)
 sb3-pg benchmark --out $B/mujoco --n-jobs $JOBS --seeds 0 1 2 3 4 --x-axis timesteps --eval-episodes 10 \
   --checkpoint-freq 250000 --runs "sb3pg_trpo:Humanoid-v5$RS"
 # Training FPS, ours against Tianshou's TRPO, in turn in one command (the other runs paused)
