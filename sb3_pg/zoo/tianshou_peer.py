@@ -107,12 +107,13 @@ def build(algo: str, env_id: str, total_timesteps: int) -> Any:
 
     policy = ProbabilisticActorPolicy(actor=actor, dist_fn=gaussian, action_space=env.action_space, action_scaling=True,
                                       action_bound_method=settings["bound"], deterministic_eval=True)
-    common = dict(policy=policy, optim=optim, gamma=GAMMA)
+    # Any: the keyword dicts mix policies, critics, factories and numbers
+    common: dict[str, Any] = dict(policy=policy, optim=optim, gamma=GAMMA)
     algorithm: Any
     if algo == "tianshou_reinforce":
         algorithm = Reinforce(**common, return_standardization=True)
     else:
-        on_policy = dict(common, critic=critic, gae_lambda=settings["gae_lambda"], return_scaling=True,
+        on_policy: dict[str, Any] = dict(common, critic=critic, gae_lambda=settings["gae_lambda"], return_scaling=True,
                          advantage_normalization=True, optim_critic_iters=settings["optim_critic_iters"])
         if algo == "tianshou_trpo":
             algorithm = TRPO(**on_policy, max_kl=settings["max_kl"], backtrack_coeff=settings["backtrack_coeff"],
