@@ -44,6 +44,7 @@ from typing import Any
 import numpy as np
 
 from sb3_pg.zoo import MASKABLE_ALGOS, run_records, statistics
+from sb3_pg.zoo.checkpoints import FINISHED
 from sb3_pg.zoo.checkpoints import POINTER as CHECKPOINT_POINTER
 from sb3_pg.zoo.config import EXPERIMENTS, UsageError
 from sb3_pg.zoo.tianshou_peer import PEER_ALGOS
@@ -175,7 +176,13 @@ def run_one(out: Path, spec: Spec, seed: int, n_timesteps: int | None, checkpoin
     attempts_path.write_text(json.dumps(attempts))
     wall_time = sum(attempt["seconds"] for attempt in attempts)
     if finished.returncode != 0:
-        print(f"FAILED {spec.label} seed {seed}: see {folder / 'stdout.txt'}", flush=True)
+        how = "interrupted" if finished.returncode in (130, 143, -2, -15) else f"exit {finished.returncode}"
+        print(f"FAILED {spec.label} seed {seed} ({how}): see {folder / 'stdout.txt'}", flush=True)
+        return {}
+    if spec.algo not in PEER_ALGOS and finished_run(folder) is None:
+        # Trained to its budget and saved: finished.json says so (an interrupted run exits non-zero, and has none)
+        print(f"FAILED {spec.label} seed {seed}: it ended without finishing its budget (no {FINISHED}): see "
+              f"{folder / 'stdout.txt'}", flush=True)
         return {}
     rows = read_progress(progress_path(folder))
     timesteps = int(series(rows, "time/total_timesteps")[-1])
@@ -226,7 +233,8 @@ def evaluate_run(out: Path, spec: Spec, seed: int, n_episodes: int) -> dict:
     from sb3_pg.zoo import register
 
     register()
-    (model_path,) = folder.glob(f"zoo/*/*/{spec.env}.zip")
+    run = finished_run(folder)
+    model_path = run / f"{spec.env}.zip" if run is not None else _only(folder.glob(f"zoo/*/*/{spec.env}.zip"))
     config = yaml.load((model_path.parent / spec.env / "config.yml").read_text(), Loader=yaml.UnsafeLoader)
     hyperparams = dict(config)
     if any(hyperparams.get(key) for key in ("frame_stack", "vec_env_wrapper")):
@@ -302,9 +310,27 @@ def complete_run(out: Path, spec: Spec, seed: int, eval_episodes: int, keep_runs
     record_run(out, spec, seed, keep_runs)
 
 
+def finished_run(folder: Path) -> Path | None:
+    """
+    :return: the rl-zoo run folder under a run's working folder that finished its budget (the
+        latest, should there be several), or ``None``
+    """
+    finished = [path.parent for path in folder.glob(f"zoo/*/*/{FINISHED}")]
+    return max(finished, key=lambda run: int(run.name.rsplit("_", 1)[-1]) if run.name.rsplit("_", 1)[-1].isdigit() else 0,
+               default=None)
+
+
+def _only(paths: Any) -> Path:
+    found = list(paths)
+    if len(found) != 1:
+        raise RuntimeError(f"expected one file, found {len(found)}: {found}")
+    return found[0]
+
+
 def progress_path(folder: Path) -> Path:
-    (path,) = folder.glob("zoo/*/*/progress.csv")
-    return path
+    """:return: a run's working folder's progress.csv: its finished run's (a peer's, or an earlier version's: the only one)"""
+    run = finished_run(folder)
+    return run / "progress.csv" if run is not None else _only(folder.glob("zoo/*/*/progress.csv"))
 
 
 def read_progress(path: Path) -> dict[str, np.ndarray]:
@@ -558,8 +584,15 @@ def main(argv: list[str]) -> None:
     args.seeds = args.seeds if args.seeds is not None else DEFAULT_SEEDS
     jobs = [(spec, seed) for seed in args.seeds for spec in specs]
     if not args.summarize_only:
-        _train(args, [(spec, seed) for spec, seed in jobs
-                      if run_records.find_record(args.out, spec.folder, spec.env, seed) is None])
+        try:
+            _train(args, [(spec, seed) for spec, seed in jobs
+                          if run_records.find_record(args.out, spec.folder, spec.env, seed) is None])
+        except KeyboardInterrupt:
+            # The runs in flight stopped (Ctrl-C reaches the whole process group): none of them is recorded
+            print("interrupted: the runs that finished are recorded; the others are not, and the same command "
+                  + ("resumes them from their checkpoints" if args.checkpoint_freq else "starts them again"),
+                  file=sys.stderr, flush=True)
+            sys.exit(130)
     # Finished runs not recorded yet (from Ray, or from an earlier version's working folders)
     for spec, seed in jobs:
         complete_run(args.out, spec, seed, args.eval_episodes, args.keep_runs)

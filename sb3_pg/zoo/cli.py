@@ -90,6 +90,8 @@ class TrainOptions(NamedTuple):
     progress_csv: bool
     checkpoint_freq: int
     env_processes: int
+    #: Whether ``--seed`` was given (else rl_zoo3 draws one, and a resume takes the run's own)
+    seed_given: bool
 
 
 def _train_argv(argv: list[str]) -> tuple[list[str], TrainOptions]:
@@ -126,7 +128,8 @@ def _train_argv(argv: list[str]) -> tuple[list[str], TrainOptions]:
             rebuilt += [flag, value]
     if known.gym_packages:
         rebuilt += ["--gym-packages", *known.gym_packages]
-    return rebuilt, TrainOptions(known.progress_csv, known.checkpoint_freq, known.env_processes)
+    seed_given = any(arg == "--seed" or arg.startswith("--seed=") for arg in rest)
+    return rebuilt, TrainOptions(known.progress_csv, known.checkpoint_freq, known.env_processes, seed_given)
 
 
 def train(argv: list[str]) -> None:

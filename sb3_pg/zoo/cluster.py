@@ -9,16 +9,22 @@ id and hostname). A node lost mid-grid costs its runs in flight only: Ray runs t
 on the nodes left (``max_retries``). With ``--checkpoint-freq``, a task sends each new
 checkpoint of its run to the driver as it is taken (through a small actor), and a task started
 again (after a lost node, or by the same command after the driver was killed) resumes from the
-last one the driver has.
+last one the driver has. A task that raises costs only its own run: the others go on and are
+recorded, and the driver prints the failure's traceback and the command that retries it. The
+store on the head holds one archive per unfinished run (its newest), and lets go of a run's
+archive once the driver has its result.
 """
 
 import io
 import json
+import shlex
 import shutil
 import socket
+import sys
 import tarfile
 import tempfile
 import threading
+import traceback
 from pathlib import Path
 from typing import Any
 
@@ -69,7 +75,8 @@ def pack_running(folder: Path, tries: int = 50) -> bytes | None:
     for _ in range(tries):
         try:
             data = pack(folder)
-        except FileNotFoundError:  # a file removed while packing
+        except (OSError, tarfile.TarError):  # a file removed, or changed in size, while packing
+            threading.Event().wait(0.1)
             continue
         if _checkpoint_whole(data):
             return data
@@ -117,18 +124,59 @@ class CheckpointStore:
         unwritten, self.unwritten = self.unwritten, {}
         return unwritten
 
+    def forget(self, key: str) -> None:
+        """The driver has the run's result: its archive is needed no more."""
+        self.latest.pop(key, None)
+        self.unwritten.pop(key, None)
 
-def _send_checkpoints(ray: Any, store: Any, key: str, folder: Path, stop: threading.Event) -> None:
-    """In the task: send the run folder to the store whenever its checkpoint changes."""
-    seen = None
-    while not stop.wait(POLL_SECONDS):
-        pointers = list(folder.glob(f"zoo/*/*/{POINTER}"))
+    def held(self) -> int:
+        """:return: the number of archives held"""
+        return len(self.latest)
+
+
+class CheckpointSender:
+    """
+    In the task: a thread that sends the run folder to the store whenever its checkpoint changes.
+    An error in one round (a file changing under the packer, the store unreachable a moment) is
+    kept in :attr:`errors` and printed, and the next round tries again: the thread never dies
+    silently, leaving the driver with a stale checkpoint.
+    """
+
+    def __init__(self, ray: Any, store: Any, key: str, folder: Path, poll_seconds: float = POLL_SECONDS):
+        self.ray, self.store, self.key, self.folder, self.poll_seconds = ray, store, key, folder, poll_seconds
+        self.errors: list[str] = []
+        self.sent = 0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def start(self) -> "CheckpointSender":
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join()
+
+    def _run(self) -> None:
+        seen = None
+        while not self._stop.wait(self.poll_seconds):
+            try:
+                seen = self._send_if_new(seen)
+            except Exception:
+                self.errors.append(traceback.format_exc())
+                print(f"checkpoint sender of {self.key}: {self.errors[-1]}", file=sys.stderr, flush=True)
+
+    def _send_if_new(self, seen: str | None) -> str | None:
+        pointers = list(self.folder.glob(f"zoo/*/*/{POINTER}"))
         pointer = pointers[0].read_text() if pointers else None
-        if pointer is not None and pointer != seen:
-            data = pack_running(folder)
-            if data is not None:
-                seen = pointer  # at least this one (a newer one taken mid-pack goes again next time)
-                ray.get(store.keep.remote(key, data))
+        if pointer is None or pointer == seen:
+            return seen
+        data = pack_running(self.folder)
+        if data is None:
+            raise RuntimeError(f"no whole checkpoint of {self.folder} after repeated tries (files changing under the packer)")
+        self.ray.get(self.store.keep.remote(self.key, data))
+        self.sent += 1
+        return pointer  # at least this one (a newer one taken mid-pack goes again next time)
 
 
 def train_on_node(spec_text: str, seed: int, n_timesteps: int | None, checkpoint_freq: int, store: Any) -> dict[str, Any]:
@@ -148,21 +196,27 @@ def train_on_node(spec_text: str, seed: int, n_timesteps: int | None, checkpoint
         start_from = ray.get(store.get.remote(key)) if store is not None else None
         if start_from is not None:
             unpack(start_from, folder)
-        stop = threading.Event()
-        sender = None
-        if store is not None and checkpoint_freq > 0:
-            sender = threading.Thread(target=_send_checkpoints, args=(ray, store, key, folder, stop), daemon=True)
-            sender.start()
+        sender = CheckpointSender(ray, store, key, folder).start() if store is not None and checkpoint_freq > 0 else None
         try:
             result = run_one(out, spec, seed, n_timesteps, checkpoint_freq)
         finally:
-            stop.set()
             if sender is not None:
-                sender.join()
+                sender.stop()
         if result:
             result.update(node_id=ray.get_runtime_context().get_node_id(), hostname=socket.gethostname())
             (folder / "result.json").write_text(json.dumps(result, indent=1))
-        return {"result": result, "folder": pack(folder) if folder.exists() else b""}
+        return {"result": result, "folder": pack(folder) if folder.exists() else b"",
+                "sender_errors": sender.errors if sender is not None else []}
+
+
+def retry_command(address: str, out: Path, spec_label: str, seed: int, n_timesteps: int | None, checkpoint_freq: int) -> str:
+    """:return: the ``sb3-pg benchmark`` command that runs one (spec, seed) of a grid again"""
+    command = ["sb3-pg", "benchmark", "--runs", spec_label, "--seeds", str(seed), "--out", str(out), "--ray", address]
+    if n_timesteps is not None:
+        command += ["-n", str(n_timesteps)]
+    if checkpoint_freq:
+        command += ["--checkpoint-freq", str(checkpoint_freq)]
+    return shlex.join(command)
 
 
 def run_on_ray(address: str, out: Path, jobs: list[tuple[Any, int]], n_timesteps: int | None, checkpoint_freq: int,
@@ -174,9 +228,17 @@ def run_on_ray(address: str, out: Path, jobs: list[tuple[Any, int]], n_timesteps
     :return: the results of the runs this call finished
     """
     ray = import_ray()
+    ray.init(address=address, log_to_driver=False)
+    try:
+        return _run_grid(ray, address, out, jobs, n_timesteps, checkpoint_freq, cpus_per_run)
+    finally:
+        ray.shutdown()
+
+
+def _run_grid(ray: Any, address: str, out: Path, jobs: list[tuple[Any, int]], n_timesteps: int | None, checkpoint_freq: int,
+              cpus_per_run: float) -> list[dict[str, Any]]:
     from sb3_pg.zoo.benchmark import run_folder
 
-    ray.init(address=address, log_to_driver=False)
     task = ray.remote(max_retries=MAX_RETRIES)(train_on_node)
     todo = []
     for spec, seed in jobs:
@@ -194,7 +256,7 @@ def run_on_ray(address: str, out: Path, jobs: list[tuple[Any, int]], n_timesteps
     folders = {f"{spec.label}|{seed}": folder for spec, seed, folder in todo}
     pending = {task.options(num_cpus=cpus_per_run).remote(spec.label, seed, n_timesteps, checkpoint_freq, store): (spec, seed)
                for spec, seed, _ in todo}
-    finished = []
+    finished, failed = [], []
     while pending:
         done, _ = ray.wait(list(pending), num_returns=1, timeout=POLL_SECONDS)
         if store is not None:
@@ -204,7 +266,19 @@ def run_on_ray(address: str, out: Path, jobs: list[tuple[Any, int]], n_timesteps
                     unpack(data, folders[key])
         for ref in done:
             spec, seed = pending.pop(ref)
-            answer = ray.get(ref)
+            try:
+                answer = ray.get(ref)
+            except Exception as error:  # the task raised (or Ray gave up on it): this run only
+                failed.append((spec, seed))
+                print(f"FAILED {spec.label} seed {seed}: its task raised\n{error}\nretry it with: "
+                      f"{retry_command(address, out, spec.label, seed, n_timesteps, checkpoint_freq)}", flush=True)
+                continue
+            finally:
+                if store is not None:
+                    store.forget.remote(f"{spec.label}|{seed}")
+            for message in answer.get("sender_errors", []):
+                print(f"warning: {spec.label} seed {seed}: sending a checkpoint failed once (the next was tried):\n{message}",
+                      file=sys.stderr, flush=True)
             if answer["folder"]:
                 unpack(answer["folder"], run_folder(out, spec, seed))
             if answer["result"]:
@@ -213,5 +287,7 @@ def run_on_ray(address: str, out: Path, jobs: list[tuple[Any, int]], n_timesteps
                       flush=True)
             else:
                 print(f"FAILED {spec.label} seed {seed}: see {run_folder(out, spec, seed) / 'stdout.txt'}", flush=True)
-    ray.shutdown()
+    holding = ray.get(store.held.remote()) if store is not None else 0
+    print(f"ray: {len(finished)} runs finished, {len(failed)} failed; the checkpoint store holds {holding} archives",
+          flush=True)
     return finished
