@@ -114,3 +114,70 @@ def test_a_save_that_dies_half_way_leaves_the_previous_checkpoint(tmp_path):
     assert checkpoint_folder(tmp_path) == first
     loaded = VanillaPG.load(first / "model.zip")
     assert loaded.num_timesteps == 64 and read_state(first).num_timesteps == 64
+
+
+def test_a_checkpoint_hands_the_random_states_over_past_load_s_reseeding(tmp_path):
+    import random
+
+    import torch as th
+
+    from sb3_pg.zoo.run_state import restore_random_state
+
+    model = VanillaPG("MlpPolicy", "CartPole-v1", n_steps=64, seed=0, policy_kwargs=dict(net_arch=[8]))
+    model.learn(64)
+    model.action_space.sample()  # the space's generator exists, and has moved
+    folder = save_checkpoint(model, tmp_path, "CartPole-v1", None)
+
+    def draws():
+        return (th.rand(3).tolist(), np.random.rand(3).tolist(), random.random(), int(model.action_space.sample()))
+
+    after_checkpoint = draws()
+    model.set_random_seed(0)  # what load(seed=...) does at a resume
+    reseeded = draws()
+    model.set_random_seed(0)
+    assert restore_random_state(model, folder)
+    assert draws() == after_checkpoint
+    assert reseeded != after_checkpoint  # else the test could not tell the two apart
+
+
+def test_numpy_scalars_among_the_pending_values_survive_a_checkpoint(tmp_path):
+    model = VanillaPG("MlpPolicy", "CartPole-v1", n_steps=64, seed=0, policy_kwargs=dict(net_arch=[8]))
+    model.learn(64)
+    model.logger.record("train/as_numpy", np.float32(1.5))
+    model.logger.record("train/as_array", np.array(2.5))
+    model.logger.record("train/as_int", np.int64(3))
+    model.logger.record("train/not_a_number", "text")
+    state = read_state(save_checkpoint(model, tmp_path, "CartPole-v1", None))
+    assert state.pending_values["train/as_numpy"] == 1.5 and state.pending_values["train/as_array"] == 2.5
+    assert state.pending_values["train/as_int"] == 3 and isinstance(state.pending_values["train/as_int"], int)
+    assert "train/not_a_number" not in state.pending_values
+
+
+def test_an_atomic_save_that_dies_half_way_leaves_the_file_as_it_was(tmp_path):
+    from sb3_pg.zoo.checkpoints import save_atomically
+
+    target = tmp_path / "CartPole-v1.zip"
+    save_atomically(target, lambda path: path.write_bytes(b"the first model"))
+    assert target.read_bytes() == b"the first model"
+
+    def dies_half_way(path):
+        path.write_bytes(b"PK half")
+        raise KeyboardInterrupt("killed while saving")
+
+    with pytest.raises(KeyboardInterrupt):
+        save_atomically(target, dies_half_way)
+    assert target.read_bytes() == b"the first model"
+
+
+def test_finished_is_what_finished_json_says_not_a_final_zip(tmp_path):
+    from sb3_pg.zoo.checkpoints import mark_finished, resumable_run
+
+    model = VanillaPG("MlpPolicy", "CartPole-v1", n_steps=64, seed=0, policy_kwargs=dict(net_arch=[8]))
+    model.learn(64)
+    run = tmp_path / "sb3pg_vpg" / "CartPole-v1_1"
+    run.mkdir(parents=True)
+    save_checkpoint(model, run, "CartPole-v1", None)
+    (run / "CartPole-v1.zip").write_bytes(b"PK half a zip")  # a final save cut short
+    assert resumable_run(run.parent, "CartPole-v1") == run
+    mark_finished(run, 64, 64)
+    assert resumable_run(run.parent, "CartPole-v1") is None

@@ -160,3 +160,80 @@ def test_a_lost_node_costs_only_its_runs_in_flight(cluster, local, tmp_path):
     assert len(results) == 4
     assert _final_returns(out) == _final_returns(local)
     print({key: r["node_id"][:8] for key, r in results.items()})
+
+
+@pytest.fixture
+def driver_here(cluster, monkeypatch):
+    """This process as a Ray driver of the test cluster (its token in the environment), shut down after"""
+    for key, value in cluster.env.items():
+        monkeypatch.setenv(key, value)
+    import ray
+
+    yield ray
+    ray.shutdown()
+
+
+def test_a_task_that_raises_costs_only_its_own_run(cluster, driver_here, tmp_path, capsys):
+    from sb3_pg.zoo.benchmark import Spec, complete_run, parse_spec
+    from sb3_pg.zoo.cluster import run_on_ray
+    from sb3_pg.zoo.run_records import find_record
+
+    good = parse_spec(RUNS[1])
+    # A spec its task cannot parse: train_on_node raises (a UsageError), on the node
+    broken = Spec("broken", "sb3pg_vpg", "CartPole-v1", ())
+    finished = run_on_ray(cluster.address, tmp_path, [(broken, 0), (good, 0)], int(BUDGET), 1024, 1.0)
+    out = capsys.readouterr().out
+    # The other run finished and is recorded, with its whole budget
+    assert [r["label"] for r in finished] == [good.label]
+    complete_run(tmp_path, good, 0, 0, keep_runs=False)
+    assert find_record(tmp_path, good.folder, good.env, 0)["result"]["timesteps"] == int(BUDGET)
+    # The failed one: reported with its traceback and the command that retries it
+    assert "FAILED broken seed 0: its task raised; its traceback, from the node:" in out, out
+    assert "in train_on_node" in out and "UsageError: run spec 'broken' is neither" in out, out
+    assert (f"retry it with: sb3-pg benchmark --runs broken --seeds 0 --out {tmp_path} --ray {cluster.address} -n {BUDGET} "
+            "--checkpoint-freq 1024") in out
+    # Every run ended: the store on the head holds no archive any more
+    assert "ray: 1 runs finished, 1 failed; the checkpoint store holds 0 archives" in out
+
+
+def test_the_checkpoint_sender_survives_files_changing_under_it(cluster, driver_here, tmp_path):
+    import io
+    import tarfile
+    import threading
+
+    from sb3_pg.zoo.checkpoints import POINTER
+    from sb3_pg.zoo.cluster import CheckpointSender, CheckpointStore
+
+    ray = driver_here
+    ray.init(address=cluster.address, log_to_driver=False)
+    store = ray.remote(num_cpus=0)(CheckpointStore).remote({})
+    run = tmp_path / "zoo" / "sb3pg_vpg" / "CartPole-v1_1"
+    (run / "checkpoint-1024").mkdir(parents=True)
+    for name in ("model.zip", "state.json"):
+        (run / "checkpoint-1024" / name).write_bytes(b"a checkpoint's file")
+    (run / POINTER).write_text('{"folder": "checkp')  # a pointer cut short: not JSON
+    sender = CheckpointSender(ray, store, "run|0", tmp_path, poll_seconds=0.05).start()
+    stop = threading.Event()
+    try:
+        # The error is kept and said, and the thread goes on
+        wait_until(lambda: sender.errors, 60, what="an error kept")
+        assert "JSONDecodeError" in sender.errors[0]
+
+        def rewrite() -> None:  # a log that changes size under the packer, all the time
+            size = 0
+            while not stop.is_set():
+                size = (size + 1) % 7
+                (run / "0.monitor.csv").write_bytes(b"x" * (size * 200_000))
+
+        writer = threading.Thread(target=rewrite, daemon=True)
+        writer.start()
+        (run / POINTER).write_text(json.dumps({"folder": "checkpoint-1024", "num_timesteps": 1024}))
+        wait_until(lambda: sender.sent >= 1, 120, what="a checkpoint sent")
+        assert sender._thread.is_alive()
+    finally:
+        stop.set()
+        sender.stop()
+    with tarfile.open(fileobj=io.BytesIO(ray.get(store.get.remote("run|0"))), mode="r:gz") as archive:
+        names = set(archive.getnames())
+    prefix = "zoo/sb3pg_vpg/CartPole-v1_1"
+    assert {f"{prefix}/{POINTER}", f"{prefix}/checkpoint-1024/model.zip", f"{prefix}/checkpoint-1024/state.json"} <= names

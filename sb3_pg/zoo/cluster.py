@@ -270,7 +270,7 @@ def _run_grid(ray: Any, address: str, out: Path, jobs: list[tuple[Any, int]], n_
                 answer = ray.get(ref)
             except Exception as error:  # the task raised (or Ray gave up on it): this run only
                 failed.append((spec, seed))
-                print(f"FAILED {spec.label} seed {seed}: its task raised\n{error}\nretry it with: "
+                print(f"FAILED {spec.label} seed {seed}: its task raised; its traceback, from the node:\n{error}\nretry it with: "
                       f"{retry_command(address, out, spec.label, seed, n_timesteps, checkpoint_freq)}", flush=True)
                 continue
             finally:
