@@ -10,9 +10,10 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, PyTorch
 
 from sb3_pg.common.arguments import check_natural_gradient_arguments, check_option_combinations, check_step_schedule
 from sb3_pg.common.flat import assign_flat_parameters, flat_parameters
+from sb3_pg.common.kfac import KroneckerFactoredFisher
 from sb3_pg.common.natural_gradient import ConjugateGradientResult, FisherVectorProduct, conjugate_gradient
 from sb3_pg.common.policy_gradient import PolicyGradientBase
-from sb3_pg.common.policy_parts import n_observations, observation_rows
+from sb3_pg.common.policy_parts import actor_parameters, n_observations, observation_rows
 from sb3_pg.common.surrogate import PolicyBatch
 
 SelfNPG = TypeVar("SelfNPG", bound="NPG")
@@ -48,6 +49,18 @@ class NPG(PolicyGradientBase):
     :param cg_max_steps: Maximum number of conjugate-gradient iterations
     :param cg_damping: Damping added to the Fisher matrix, ``F + cg_damping * I``
     :param cg_residual_tol: Conjugate gradient stops once the squared residual is below this
+    :param fisher: ``"exact"``: the natural direction by conjugate gradient on exact
+        Fisher-vector products; ``"kfac"``: K-FAC's direction (:mod:`sb3_pg.common.kfac`), no
+        conjugate gradient. The step's KL scaling (``target_kl``) uses the exact Fisher either way
+    :param cg_preconditioner: ``"kfac"``: conjugate gradient preconditioned by K-FAC (the same
+        solution in fewer Fisher-vector products); ``None``: plain conjugate gradient
+    :param kfac_stat_decay: Decay of K-FAC's running averages of its factors
+    :param kfac_damping: K-FAC's Tikhonov damping ``lambda``, factored over each layer's factors;
+        ``None``: ``cg_damping`` (K-FAC then approximates the damped Fisher the conjugate gradient solves with)
+    :param kfac_inverse_update_freq: Invert K-FAC's damped factors every this many updates
+    :param kfac_estimate: How K-FAC's output factors take the expectation over the policy's
+        actions: ``"sampled"`` (actions drawn from the policy, as ACKTR) or ``"expected"`` (exactly,
+        one backward pass per action dimension; not with gSDE)
     :param sub_sampling_factor: Fisher-vector products use every ``sub_sampling_factor``-th
         state; the gradient and every loss (the line search's too) use the whole batch
     :param fisher_sample_fraction: If set, Fisher-vector products use this fraction of the
@@ -122,6 +135,12 @@ class NPG(PolicyGradientBase):
         cg_max_steps: int = 15,
         cg_damping: float = 0.1,
         cg_residual_tol: float = 1e-10,
+        fisher: str = "exact",
+        cg_preconditioner: str | None = None,
+        kfac_stat_decay: float = 0.95,
+        kfac_damping: float | None = None,
+        kfac_inverse_update_freq: int = 1,
+        kfac_estimate: str = "sampled",
         sub_sampling_factor: int = 1,
         fisher_sample_fraction: float | None = None,
         value_target: str = "discounted_return",
@@ -152,7 +171,9 @@ class NPG(PolicyGradientBase):
     ):
         check_natural_gradient_arguments(dict(
             target_kl=target_kl, cg_max_steps=cg_max_steps, cg_damping=cg_damping, cg_residual_tol=cg_residual_tol,
-            sub_sampling_factor=sub_sampling_factor, fisher_sample_fraction=fisher_sample_fraction,
+            sub_sampling_factor=sub_sampling_factor, fisher_sample_fraction=fisher_sample_fraction, fisher=fisher,
+            cg_preconditioner=cg_preconditioner, kfac_stat_decay=kfac_stat_decay, kfac_damping=kfac_damping,
+            kfac_inverse_update_freq=kfac_inverse_update_freq, kfac_estimate=kfac_estimate,
         ))
         learning_rate, step_schedule = self._step_size_arguments(learning_rate, step_schedule, schedule_delta, target_kl)
         self.fisher_sample_fraction = fisher_sample_fraction
@@ -161,6 +182,12 @@ class NPG(PolicyGradientBase):
         self.cg_damping = cg_damping
         self.cg_residual_tol = cg_residual_tol
         self.sub_sampling_factor = sub_sampling_factor
+        self.fisher = fisher
+        self.cg_preconditioner = cg_preconditioner
+        self.kfac_stat_decay = kfac_stat_decay
+        self.kfac_damping = kfac_damping
+        self.kfac_inverse_update_freq = kfac_inverse_update_freq
+        self.kfac_estimate = kfac_estimate
         super().__init__(
             policy,
             env,
@@ -219,10 +246,26 @@ class NPG(PolicyGradientBase):
         # alpha_k, unless the KL-normalised step (target_kl) sets the step's length
         return self.target_kl is None
 
+    @property
+    def _uses_kfac(self) -> bool:
+        return self.fisher == "kfac" or self.cg_preconditioner == "kfac"
+
     def _setup_model(self) -> None:
         super()._setup_model()
         # SB3's policy builds an optimizer over all its parameters; the natural step needs none
         del self.policy.optimizer
+        self.kfac = (KroneckerFactoredFisher(self.policy, actor_parameters(self.policy), self.kfac_stat_decay,
+                                             self.cg_damping if self.kfac_damping is None else self.kfac_damping,
+                                             self.kfac_inverse_update_freq, self.kfac_estimate)
+                     if self._uses_kfac else None)
+
+    def _excluded_save_params(self) -> list[str]:
+        # Its factors are saved with the torch variables (a state dict), the object rebuilt at load
+        return [*super()._excluded_save_params(), "kfac"]
+
+    def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
+        state_dicts, variables = super()._get_torch_save_params()
+        return ([*state_dicts, "kfac"] if self._uses_kfac else state_dicts), variables
 
     def _fisher_states(self, obs: PyTorchObs) -> PyTorchObs:
         """The states the Fisher-vector products average over: a random fraction, a stride, or all."""
@@ -232,17 +275,31 @@ class NPG(PolicyGradientBase):
             return observation_rows(obs, th.randperm(n, device=self.device)[: max(1, int(self.fisher_sample_fraction * n))])
         return observation_rows(obs, slice(None, None, self.sub_sampling_factor))
 
-    def _natural_direction(self, batch: PolicyBatch) -> tuple[FisherVectorProduct, ConjugateGradientResult]:
-        """Solve ``(F + cg_damping I) x = g`` by conjugate gradient (Algorithm 3 line 6)."""
-        fisher_vector_product = FisherVectorProduct(
-            self.policy, batch.params, self._fisher_states(batch.observations), damping=self.cg_damping
-        )
-        result = conjugate_gradient(fisher_vector_product, batch.gradient, self.cg_max_steps, self.cg_residual_tol)
-        return fisher_vector_product, result
+    def _natural_direction(self, batch: PolicyBatch) -> tuple[FisherVectorProduct, ConjugateGradientResult, dict[str, Any]]:
+        """
+        Solve ``(F + cg_damping I) x = g`` by conjugate gradient (Algorithm 3 line 6), preconditioned
+        by K-FAC where asked; or, with ``fisher="kfac"``, take K-FAC's ``x = F_kfac^-1 g``.
+
+        :return: the exact Fisher-vector product (the step's scaling uses it), the direction, and logs
+        """
+        states = self._fisher_states(batch.observations)
+        fisher_vector_product = FisherVectorProduct(self.policy, batch.params, states, damping=self.cg_damping)
+        logs: dict[str, Any] = {}
+        if self.kfac is not None:
+            logs["kfac_inverses_refreshed"] = float(self.kfac.update(states))
+        if self.fisher == "kfac":
+            assert self.kfac is not None
+            return fisher_vector_product, ConjugateGradientResult(self.kfac.solve(batch.gradient), float("nan"), 0), logs
+        preconditioner = self.kfac.solve if self.cg_preconditioner == "kfac" and self.kfac is not None else None
+        result = conjugate_gradient(fisher_vector_product, batch.gradient, self.cg_max_steps, self.cg_residual_tol,
+                                    preconditioner=preconditioner)
+        return fisher_vector_product, result, logs
 
     def _policy_step(self, batch: PolicyBatch) -> dict[str, Any]:
-        fisher_vector_product, cg = self._natural_direction(batch)
-        logs: dict[str, Any] = {"cg_iterations": cg.iterations, "cg_residual": cg.residual_norm}
+        fisher_vector_product, cg, kfac_logs = self._natural_direction(batch)
+        logs: dict[str, Any] = dict(kfac_logs)
+        if self.fisher == "exact":
+            logs.update(cg_iterations=cg.iterations, cg_residual=cg.residual_norm)
         if not bool(th.isfinite(cg.solution).all()):
             return {**logs, "skipped": True}
         logs.update(self._step_along(batch, cg.solution, fisher_vector_product))

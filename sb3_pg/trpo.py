@@ -45,6 +45,18 @@ class TRPO(NPG):
     :param cg_max_steps: Maximum number of conjugate-gradient iterations
     :param cg_damping: Damping added to the Fisher matrix, ``F + cg_damping * I``
     :param cg_residual_tol: Conjugate gradient stops once the squared residual is below this
+    :param fisher: ``"exact"``: the natural direction by conjugate gradient on exact
+        Fisher-vector products; ``"kfac"``: K-FAC's direction (:mod:`sb3_pg.common.kfac`), no
+        conjugate gradient. The KL scaling and the line search (on the exact KL) stay as they are
+    :param cg_preconditioner: ``"kfac"``: conjugate gradient preconditioned by K-FAC (the same
+        solution in fewer Fisher-vector products); ``None``: plain conjugate gradient
+    :param kfac_stat_decay: Decay of K-FAC's running averages of its factors
+    :param kfac_damping: K-FAC's Tikhonov damping ``lambda``, factored over each layer's factors;
+        ``None``: ``cg_damping`` (K-FAC then approximates the damped Fisher the conjugate gradient solves with)
+    :param kfac_inverse_update_freq: Invert K-FAC's damped factors every this many updates
+    :param kfac_estimate: How K-FAC's output factors take the expectation over the policy's
+        actions: ``"sampled"`` (actions drawn from the policy, as ACKTR) or ``"expected"`` (exactly,
+        one backward pass per action dimension; not with gSDE)
     :param line_search_shrinking_factor: Backtrack ratio ``alpha`` of Algorithm 4
     :param line_search_max_iter: Step sizes tried: the full step and ``line_search_max_iter - 1``
         backtracks (Table 4.1's 15 backtracks are 16)
@@ -121,6 +133,12 @@ class TRPO(NPG):
         cg_max_steps: int = 15,
         cg_damping: float = 0.1,
         cg_residual_tol: float = 1e-10,
+        fisher: str = "exact",
+        cg_preconditioner: str | None = None,
+        kfac_stat_decay: float = 0.95,
+        kfac_damping: float | None = None,
+        kfac_inverse_update_freq: int = 1,
+        kfac_estimate: str = "sampled",
         line_search_shrinking_factor: float = 0.8,
         line_search_max_iter: int = 16,
         accept_ratio: float = 0.1,
@@ -166,6 +184,12 @@ class TRPO(NPG):
             cg_max_steps=cg_max_steps,
             cg_damping=cg_damping,
             cg_residual_tol=cg_residual_tol,
+            fisher=fisher,
+            cg_preconditioner=cg_preconditioner,
+            kfac_stat_decay=kfac_stat_decay,
+            kfac_damping=kfac_damping,
+            kfac_inverse_update_freq=kfac_inverse_update_freq,
+            kfac_estimate=kfac_estimate,
             sub_sampling_factor=sub_sampling_factor,
             fisher_sample_fraction=fisher_sample_fraction,
             value_target=value_target,

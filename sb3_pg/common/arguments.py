@@ -21,6 +21,10 @@ from sb3_pg.common.buffers import VALUE_TARGETS, ValueTargetMixin
 VALUE_FITTERS = ("lbfgs", "adam")
 SUPPORTED_ACTION_SPACES = (spaces.Box, spaces.Discrete, spaces.MultiDiscrete, spaces.MultiBinary)
 STEP_SCHEDULES = ("constant", "harmonic")
+#: How NPG and TRPO get the natural direction: conjugate gradient on the exact Fisher, or K-FAC's
+FISHERS = ("exact", "kfac")
+CG_PRECONDITIONERS = (None, "kfac")
+KFAC_ESTIMATES = ("sampled", "expected")
 
 
 class InvalidArgumentError(ValueError):
@@ -139,6 +143,10 @@ OPTION_RULES: tuple[OptionRule, ...] = (
                ("fisher_sample_fraction", "sub_sampling_factor"),
                lambda a: a["fisher_sample_fraction"] is not None, lambda a: a["sub_sampling_factor"] == 1,
                "fisher_sample_fraction and sub_sampling_factor > 1 both subsample the Fisher's states: set one"),
+    OptionRule("cg_preconditioner='kfac'", "fisher='exact'", ("cg_preconditioner", "fisher"),
+               lambda a: a["cg_preconditioner"] is not None, lambda a: a["fisher"] == "exact",
+               "cg_preconditioner={cg_preconditioner!r} preconditions the conjugate gradient on the exact Fisher, but "
+               "fisher={fisher!r} takes K-FAC's direction with no conjugate gradient: set one of them"),
     OptionRule("NPG's target_kl (the KL-normalised step)", "learning_rate=None and step_schedule=None",
                ("npg_target_kl", "learning_rate", "step_schedule"),
                lambda a: a["npg_target_kl"] is not None,
@@ -196,7 +204,23 @@ def check_natural_gradient_arguments(arguments: Mapping[str, Any]) -> None:
     check_positive_int("sub_sampling_factor", arguments["sub_sampling_factor"])
     if arguments["fisher_sample_fraction"] is not None:
         check_unit_interval("fisher_sample_fraction", arguments["fisher_sample_fraction"], open_left=True)
+    check_kfac_arguments(arguments)
     check_option_combinations(arguments)
+
+
+def check_kfac_arguments(arguments: Mapping[str, Any]) -> None:
+    """The natural direction's source and K-FAC's settings (:mod:`sb3_pg.common.kfac`)."""
+    if arguments["fisher"] not in FISHERS:
+        raise InvalidArgumentError(f"fisher must be one of {FISHERS}, got {arguments['fisher']!r}")
+    if arguments["cg_preconditioner"] not in CG_PRECONDITIONERS:
+        raise InvalidArgumentError(f"cg_preconditioner must be one of {CG_PRECONDITIONERS}, "
+                                   f"got {arguments['cg_preconditioner']!r}")
+    check_unit_interval("kfac_stat_decay", arguments["kfac_stat_decay"], open_right=True)
+    if arguments["kfac_damping"] is not None:
+        check_positive("kfac_damping", arguments["kfac_damping"])
+    check_positive_int("kfac_inverse_update_freq", arguments["kfac_inverse_update_freq"])
+    if arguments["kfac_estimate"] not in KFAC_ESTIMATES:
+        raise InvalidArgumentError(f"kfac_estimate must be one of {KFAC_ESTIMATES}, got {arguments['kfac_estimate']!r}")
 
 
 def check_line_search_arguments(target_kl: Any, shrinking_factor: Any, max_iter: Any, accept_ratio: Any) -> None:

@@ -32,23 +32,31 @@ def conjugate_gradient(
     b: th.Tensor,
     max_iter: int = 15,
     residual_tol: float = 1e-10,
+    preconditioner: Callable[[th.Tensor], th.Tensor] | None = None,
 ) -> ConjugateGradientResult:
     """
     Solve ``A x = b`` for a symmetric positive-definite ``A`` given only ``v -> A v``.
 
     Starts from ``x = 0`` (deterministic: no random start that would consume the global RNG).
+    With ``preconditioner`` ``v -> M^-1 v`` (``M`` symmetric positive definite, close to ``A``),
+    the preconditioned method: the same solution, in fewer products where ``M^-1 A`` is closer to
+    the identity than ``A`` is.
 
     :param matrix_vector_product: Function computing ``A v``
     :param b: Right-hand side
     :param max_iter: Maximum number of iterations (products with ``A``)
     :param residual_tol: Stop once the squared residual norm falls below this
+    :param preconditioner: Function computing ``M^-1 v``; ``None``: the identity (plain CG)
     :return: Solution, final residual norm ``||b - A x||`` and iterations used
     """
     if max_iter < 1:
         raise ValueError(f"max_iter must be >= 1, got {max_iter}")
+    precondition = preconditioner if preconditioner is not None else (lambda v: v)
     x = th.zeros_like(b)
     residual = b.clone()
-    direction = b.clone()
+    preconditioned = precondition(residual)
+    direction = preconditioned.clone()
+    residual_dot = residual.dot(preconditioned)
     residual_sq = residual.dot(residual)
     iterations = 0
     while iterations < max_iter and residual_sq > residual_tol:
@@ -57,12 +65,14 @@ def conjugate_gradient(
         if not th.isfinite(curvature) or curvature <= 0:
             # A is not positive definite along this direction: keep what was solved so far
             break
-        alpha = residual_sq / curvature
+        alpha = residual_dot / curvature
         x += alpha * direction
         residual -= alpha * a_direction
-        new_residual_sq = residual.dot(residual)
-        direction = residual + (new_residual_sq / residual_sq) * direction
-        residual_sq = new_residual_sq
+        residual_sq = residual.dot(residual)
+        preconditioned = precondition(residual)
+        new_residual_dot = residual.dot(preconditioned)
+        direction = preconditioned + (new_residual_dot / residual_dot) * direction
+        residual_dot = new_residual_dot
         iterations += 1
     return ConjugateGradientResult(x, float(residual_sq.sqrt()), iterations)
 

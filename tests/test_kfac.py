@@ -1,0 +1,255 @@
+"""
+K-FAC (sb3_pg.common.kfac) against oracles written here: the exact Fisher of a linear Gaussian
+policy (where K-FAC is exact), the factors of a two-layer MLP from per-sample activations and
+output gradients derived by hand, preconditioned conjugate gradient against torch.linalg.solve,
+save/load, and every policy class training with it.
+"""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch as th
+
+from sb3_pg import NPG, TRPO
+from sb3_pg.common.kfac import KroneckerFactoredFisher
+from sb3_pg.common.natural_gradient import conjugate_gradient
+from sb3_pg.common.policy_parts import actor_parameters
+from tests.helpers import MlpTrunk, SideEnv, collect_one_rollout, recording_logger
+
+
+def _pendulum_states(n: int = 256, seed: int = 0) -> th.Tensor:
+    rng = np.random.default_rng(seed)
+    angle, velocity = rng.uniform(-np.pi, np.pi, n), rng.uniform(-8, 8, n)
+    return th.as_tensor(np.stack([np.cos(angle), np.sin(angle), velocity], axis=1), dtype=th.float32)
+
+
+def _flat_index(n_out: int, n_in: int, o: int, i: int) -> int:
+    """Where a Linear layer's entry (o, i) sits in the flat [weight (row-major), bias] vector; i = n_in is the bias"""
+    return n_out * n_in + o if i == n_in else o * n_in + i
+
+
+def _kron_in_flat_layout(factor_g: th.Tensor, factor_a: th.Tensor) -> th.Tensor:
+    """The matrix with entries G[o, q] A[i, j] between entries (o, i) and (q, j), in the flat layout"""
+    n_out, n_in = factor_g.shape[0], factor_a.shape[0] - 1
+    size = n_out * (n_in + 1)
+    matrix = th.zeros(size, size, dtype=th.float64)
+    for o in range(n_out):
+        for i in range(n_in + 1):
+            for q in range(n_out):
+                for j in range(n_in + 1):
+                    matrix[_flat_index(n_out, n_in, o, i), _flat_index(n_out, n_in, q, j)] = factor_g[o, q] * factor_a[i, j]
+    return matrix
+
+
+def test_kfac_is_the_exact_fisher_of_a_linear_gaussian_policy():
+    # mean = W s + b, a state-independent log_std: F = E[s~ s~^T] (x) Sigma^-1 on (W, b), exactly 2 I on log_std
+    model = NPG("MlpPolicy", "Pendulum-v1", seed=0, policy_kwargs=dict(net_arch=[], log_std_init=-0.3))
+    policy = model.policy
+    params = actor_parameters(policy)
+    kfac = KroneckerFactoredFisher(policy, params, stat_decay=0.0, damping=1e-9, estimate="expected")
+    states = _pendulum_states()
+    kfac.update(states)
+    assert [type(layer).__name__ for layer in kfac.layers] == ["Linear"] and kfac.exact_params == [policy.log_std]
+
+    augmented = th.cat([states, th.ones(len(states), 1)], dim=1).double()
+    second_moment = augmented.T @ augmented / len(states)
+    sigma_inverse = th.diag(th.exp(-2 * policy.log_std.detach().double()))
+    # [weight (1 x 3), bias, log_std]
+    fisher = th.zeros(5, 5, dtype=th.float64)
+    fisher[:4, :4] = _kron_in_flat_layout(sigma_inverse, second_moment)
+    fisher[4:, 4:] = 2.0 * th.eye(1)
+    names = {id(p): name for name, p in policy.named_parameters()}
+    order = [names[id(p)] for p in params]
+    assert sorted(order) == ["action_net.bias", "action_net.weight", "log_std"]
+    positions = {"action_net.weight": [0, 1, 2], "action_net.bias": [3], "log_std": [4]}
+    permutation = th.tensor([i for name in order for i in positions[name]])
+    fisher = fisher[permutation][:, permutation]  # in the actor's flat order
+    gradient = th.randn(5, generator=th.Generator().manual_seed(1))
+    expected = th.linalg.solve(fisher, gradient.double())
+    np.testing.assert_allclose(kfac.solve(gradient).double().numpy(), expected.numpy(), rtol=1e-3, atol=1e-5)
+    np.testing.assert_allclose(kfac.exact_block.numpy(), 2.0 * np.eye(1), rtol=1e-5)
+    # The K-FAC quadratic (undamped) is the exact Fisher's
+    assert kfac.quadratic(gradient, damped=False) == pytest.approx(float(gradient.double() @ fisher @ gradient.double()),
+                                                                   rel=1e-4)
+
+
+def test_the_factors_of_a_two_layer_mlp_are_those_of_its_per_sample_activations_and_output_gradients():
+    model = NPG("MlpPolicy", "Pendulum-v1", seed=0, policy_kwargs=dict(net_arch=[5], activation_fn=th.nn.Tanh))
+    policy = model.policy
+    kfac = KroneckerFactoredFisher(policy, actor_parameters(policy), stat_decay=0.0)
+    states = _pendulum_states(64)
+    generator = th.Generator().manual_seed(3)
+    actions = th.randn(64, 1, generator=generator)
+    kfac.update(states, actions)
+
+    # By hand: a0 = [s, 1], h = tanh(W1 s + b1), a1 = [h, 1], mean = W2 h + b2; d log pi / d mean = (a - mean) / sigma^2
+    hidden, head = policy.mlp_extractor.policy_net[0], policy.action_net
+    with th.no_grad():
+        pre = states @ hidden.weight.T + hidden.bias
+        h = th.tanh(pre)
+        mean = h @ head.weight.T + head.bias
+        g_mean = (actions - mean) / th.exp(2 * policy.log_std)
+        g_hidden = (g_mean @ head.weight) * (1 - h**2)
+    a0 = th.cat([states, th.ones(64, 1)], dim=1)
+    a1 = th.cat([h, th.ones(64, 1)], dim=1)
+    expected = [(a0.T @ a0 / 64, g_hidden.T @ g_hidden / 64), (a1.T @ a1 / 64, g_mean.T @ g_mean / 64)]
+    layers = [hidden, head]
+    assert kfac.layers == layers
+    for i, (factor_a, factor_g) in enumerate(expected):
+        th.testing.assert_close(kfac.factors_a[i], factor_a, rtol=1e-5, atol=1e-6)
+        th.testing.assert_close(kfac.factors_g[i], factor_g, rtol=1e-5, atol=1e-6)
+        # Each block is the Kronecker product of the two, in the flat layout of [weight, bias]
+        th.testing.assert_close(kfac.block_matrix(i).double(), _kron_in_flat_layout(factor_g.double(), factor_a.double()),
+                                rtol=1e-5, atol=1e-7)
+    # The direction of each layer: G_d^-1 V A_d^-1 with factored Tikhonov damping, checked as the
+    # solution of the damped Kronecker system
+    gradient = th.randn(sum(p.numel() for p in actor_parameters(policy)), generator=generator)
+    direction = kfac.solve(gradient)
+    pieces = dict(zip((id(p) for p in actor_parameters(policy)),
+                      th.split(direction, [p.numel() for p in actor_parameters(policy)]), strict=True))
+    grads = dict(zip((id(p) for p in actor_parameters(policy)),
+                     th.split(gradient, [p.numel() for p in actor_parameters(policy)]), strict=True))
+    for i, layer in enumerate(layers):
+        factor_a, factor_g = (f.double() for f in expected[i])
+        pi = np.sqrt((np.trace(factor_a) / factor_a.shape[0]) / (np.trace(factor_g) / factor_g.shape[0]))
+        damped = _kron_in_flat_layout(factor_g + np.sqrt(kfac.damping) / pi * th.eye(factor_g.shape[0], dtype=th.float64),
+                                      factor_a + pi * np.sqrt(kfac.damping) * th.eye(factor_a.shape[0], dtype=th.float64))
+        layer_gradient = th.cat([grads[id(layer.weight)], grads[id(layer.bias)]]).double()
+        layer_direction = th.cat([pieces[id(layer.weight)], pieces[id(layer.bias)]]).double()
+        th.testing.assert_close(damped @ layer_direction, layer_gradient, rtol=1e-4, atol=1e-5)
+
+
+def test_a_conv2d_layer_is_factored_over_its_patches():
+    model = NPG("CnnPolicy", SideEnv(gym.spaces.Discrete(2)), seed=0,
+                policy_kwargs=dict(net_arch=[], features_extractor_kwargs=dict(features_dim=8)))
+    kfac = KroneckerFactoredFisher(model.policy, actor_parameters(model.policy), stat_decay=0.0)
+    conv = [layer for layer in kfac.layers if isinstance(layer, th.nn.Conv2d)]
+    assert conv and kfac.exact_params == []
+    obs = th.as_tensor(np.stack([model.env.observation_space.sample() for _ in range(8)])).float()
+    kfac.update(obs)
+    first = conv[0]
+    # A: the patches' second moment over the batch and positions, a 1 for the bias
+    with th.no_grad():
+        images = obs / 255.0
+    patches = th.nn.functional.unfold(images, first.kernel_size, stride=first.stride, padding=first.padding)
+    rows = th.cat([patches.transpose(1, 2).reshape(-1, patches.shape[1]), th.ones(patches.shape[0] * patches.shape[2], 1)],
+                  dim=1)
+    th.testing.assert_close(kfac.factors_a[0], rows.T @ rows / rows.shape[0], rtol=1e-4, atol=1e-6)
+    assert kfac.factors_g[0].shape == (first.out_channels, first.out_channels)
+
+
+def test_preconditioned_cg_reaches_cgs_solution_in_fewer_iterations():
+    rng = np.random.default_rng(0)
+    basis, _ = np.linalg.qr(rng.normal(size=(40, 40)))
+    matrix = th.as_tensor(basis @ np.diag(np.logspace(0, 4, 40)) @ basis.T)  # condition number 1e4
+    b = th.as_tensor(rng.normal(size=40))
+    exact = th.linalg.solve(matrix, b)
+    # A preconditioner close to the matrix: its inverse with the spectrum off by up to 30%
+    approximate = basis @ np.diag(np.logspace(0, 4, 40) * rng.uniform(0.7, 1.3, 40)) @ basis.T
+    inverse = th.as_tensor(np.linalg.inv(approximate))
+    plain = conjugate_gradient(lambda v: matrix @ v, b, max_iter=200, residual_tol=1e-16)
+    preconditioned = conjugate_gradient(lambda v: matrix @ v, b, max_iter=200, residual_tol=1e-16,
+                                        preconditioner=lambda v: inverse @ v)
+    th.testing.assert_close(plain.solution, exact, rtol=1e-6, atol=1e-9)
+    th.testing.assert_close(preconditioned.solution, exact, rtol=1e-6, atol=1e-9)
+    assert preconditioned.iterations < plain.iterations / 2
+    # The exact inverse as the preconditioner: one iteration
+    exact_inverse = th.linalg.inv(matrix)
+    assert conjugate_gradient(lambda v: matrix @ v, b, 50, 1e-16, preconditioner=lambda v: exact_inverse @ v).iterations <= 2
+
+
+def test_kfac_preconditioned_cg_in_npg_gives_cgs_direction_in_fewer_products():
+    kwargs = dict(n_steps=512, seed=0, cg_max_steps=100, cg_residual_tol=1e-12, cg_damping=0.1)
+    directions, iterations = [], []
+    for preconditioner in (None, "kfac"):
+        model = collect_one_rollout(NPG("MlpPolicy", "Pendulum-v1", cg_preconditioner=preconditioner, **kwargs))
+        batch, _ = model._policy_batch(next(model.rollout_buffer.get(batch_size=None)))
+        _, result, _ = model._natural_direction(batch)
+        directions.append(result.solution)
+        iterations.append(result.iterations)
+    th.testing.assert_close(directions[1], directions[0], rtol=1e-3, atol=1e-5)
+    assert iterations[1] < iterations[0], iterations
+
+
+def test_save_and_load_keep_the_factors_and_the_next_update_bit_for_bit(tmp_path):
+    model = TRPO("MlpPolicy", "Pendulum-v1", n_steps=256, seed=0, fisher="kfac", kfac_inverse_update_freq=2,
+                 policy_kwargs=dict(net_arch=[8]))
+    model.learn(3 * 256)
+    model.save(tmp_path / "model.zip")
+    loaded = TRPO.load(tmp_path / "model.zip", env=model.get_env())
+    saved, restored = model.kfac.state_dict(), loaded.kfac.state_dict()
+    assert saved.keys() == restored.keys() and all(th.equal(saved[k], restored[k]) for k in saved)
+    assert loaded.kfac.n_updates == 3
+    # The same batch (in the same order: numpy's generator shuffles it), the same torch generator: the same update
+    collect_one_rollout(model)
+    loaded.rollout_buffer = model.rollout_buffer
+    loaded.set_logger(recording_logger()[0])
+    after = []
+    for each in (model, loaded):
+        th.manual_seed(7)
+        np.random.seed(7)
+        each.train()
+        after.append(th.cat([p.detach().reshape(-1) for p in actor_parameters(each.policy)]))
+    assert th.equal(after[0], after[1])
+
+
+SPACES = {
+    "box": (gym.spaces.Box(-1, 1, (2,), dtype=np.float32), {}),
+    "discrete": (gym.spaces.Discrete(3), {}),
+    "multi_discrete": (gym.spaces.MultiDiscrete([2, 3]), {}),
+    "multi_binary": (gym.spaces.MultiBinary(2), {}),
+    "gsde": (gym.spaces.Box(-1, 1, (1,), dtype=np.float32), dict(use_sde=True)),
+}
+POLICIES = {
+    "mlp": ("MlpPolicy", dict(vector_only=True), dict(net_arch=[8])),
+    "cnn": ("CnnPolicy", {}, dict(net_arch=[], features_extractor_kwargs=dict(features_dim=8))),
+    "cnn_separate": ("CnnPolicy", {}, dict(net_arch=[], share_features_extractor=False,
+                                           features_extractor_kwargs=dict(features_dim=8))),
+    "multi_input": ("MultiInputPolicy", dict(dict_obs=True),
+                    dict(net_arch=[8], features_extractor_kwargs=dict(cnn_output_dim=8))),
+    "custom_shared": ("MlpPolicy", dict(vector_only=True), dict(net_arch=[8], features_extractor_class=MlpTrunk)),
+}
+
+
+@pytest.mark.parametrize("space", list(SPACES))
+@pytest.mark.parametrize("policy_name", list(POLICIES))
+def test_every_policy_and_action_space_trains_with_the_kfac_direction(policy_name, space):
+    policy, env_kwargs, policy_kwargs = POLICIES[policy_name]
+    action_space, extra = SPACES[space]
+    model = TRPO(policy, SideEnv(action_space, **env_kwargs), n_steps=32, seed=0, fisher="kfac", target_kl=0.05,
+                 policy_kwargs=policy_kwargs, **extra)
+    before = th.cat([p.detach().reshape(-1).clone() for p in actor_parameters(model.policy)])
+    model.learn(3 * 32)
+    after = th.cat([p.detach().reshape(-1) for p in actor_parameters(model.policy)])
+    assert th.isfinite(after).all() and not th.equal(before, after)
+    # Every factorable layer of the actor is factored; what is left has an exact block
+    n_factored = sum(p.numel() for layer in model.kfac.layers for p in layer.parameters(recurse=False))
+    assert n_factored + model.kfac.unfactored_parameter_count == after.numel()
+    assert model.kfac.unfactored_parameter_count == sum(p.numel() for p in model.kfac.exact_params)
+    assert "cg_iterations" not in model.logger.name_to_value
+
+
+def test_maskable_trpo_takes_the_kfac_direction_of_the_masked_policy():
+    from sb3_pg import MaskableTRPO
+    from tests.masked_envs import MaskRecordingEnv
+
+    env = MaskRecordingEnv("multidiscrete")
+    model = MaskableTRPO("MlpPolicy", env, n_steps=64, seed=0, fisher="kfac", policy_kwargs=dict(net_arch=[8]))
+    model.learn(2 * 64)
+    assert model.kfac.n_updates == 2 and th.isfinite(model.kfac.factors_g[-1]).all()
+    # A masked-out logit gets no gradient from actions the masked policy samples: its row of G is 0
+    assert env.invalid == 0
+
+
+@pytest.mark.parametrize("bad, message", [
+    (dict(fisher="diagonal"), "fisher must be one of"),
+    (dict(cg_preconditioner="jacobi"), "cg_preconditioner must be one of"),
+    (dict(fisher="kfac", cg_preconditioner="kfac"), "takes K-FAC's direction with no conjugate gradient"),
+    (dict(kfac_stat_decay=1.0), "kfac_stat_decay"),
+    (dict(kfac_damping=0.0), "kfac_damping"),
+    (dict(kfac_inverse_update_freq=0), "kfac_inverse_update_freq"),
+    (dict(kfac_estimate="exact"), "kfac_estimate must be one of"),
+])
+def test_bad_kfac_arguments_are_clear_errors(bad, message):
+    with pytest.raises(ValueError, match=message):
+        TRPO("MlpPolicy", "Pendulum-v1", **bad)
