@@ -33,6 +33,7 @@ from stable_baselines3.common.utils import obs_as_tensor
 
 from sb3_pg import TRPO
 from sb3_pg.common.rollout import ActionSampler
+from sb3_pg.zoo.config import UsageError
 from sb3_pg.zoo.speed_entry import entry_report
 from sb3_pg.zoo.timing import PhaseTimes, action_dimension, contrib_policy_step, start_learning, timed, vec_env
 
@@ -160,6 +161,19 @@ def _machine() -> str:
     return f"{platform.processor() or platform.machine()}, {th.get_num_threads()} torch thread(s), torch {th.__version__}"
 
 
+def _parse_params(texts: list[str]) -> dict[str, Any]:
+    """:return: ``KEY=VALUE`` pairs as hyperparameters, each value read as YAML; :raises UsageError: for one without ``=``"""
+    import yaml
+
+    params = {}
+    for text in texts:
+        key, sep, value = text.partition("=")
+        if not sep or not key:
+            raise UsageError(f"--params takes KEY=VALUE, got {text!r}")
+        params[key] = yaml.safe_load(value)
+    return params
+
+
 def main(argv: list[str]) -> None:
     """``sb3-pg speed``: see the module docstring."""
     parser = argparse.ArgumentParser(prog="sb3-pg speed", description=__doc__,
@@ -172,6 +186,8 @@ def main(argv: list[str]) -> None:
     parser.add_argument("--algo", default="sb3pg_trpo", help="whose default entries --entries times")
     parser.add_argument("--contrib-defaults", action="store_true",
                         help="--entries with sb3-contrib's TRPO defaults (one env, 2048 steps) in place of the entries' settings")
+    parser.add_argument("--params", nargs="+", default=[], metavar="KEY=VALUE",
+                        help="with --entries: hyperparameters on top of each entry (values read as YAML: fisher=kfac)")
     parser.add_argument("--n-steps", type=int, default=2048)
     parser.add_argument("--iterations", type=int, default=8)
     parser.add_argument("--scaling", action="store_true", help="also time the update at 2k/8k/32k samples and 256-256")
@@ -183,8 +199,11 @@ def main(argv: list[str]) -> None:
     parser.add_argument("--out", type=Path, default=None, help="folder for speed.md and speed.json")
     args = parser.parse_args(argv)
     th.set_num_threads(args.threads)
+    params = _parse_params(args.params)
+    if params and not args.entries:
+        raise UsageError("--params sets hyperparameters of the entries: give --entries too")
     if args.entries and args.envs is None:
-        entry_lines, numbers = entry_report(args.algo, args.entries, args.iterations, args.contrib_defaults)
+        entry_lines, numbers = entry_report(args.algo, args.entries, args.iterations, args.contrib_defaults, params)
         _write(args.out, [f"Machine: {_machine()}.", "", *entry_lines], {"machine": _machine(), "entries": numbers})
         return
     args.envs = ["CartPole-v1", "HalfCheetah-v5"] if args.envs is None else args.envs
@@ -241,7 +260,7 @@ def main(argv: list[str]) -> None:
                          f"| {1000 * r['ours_train'] / n_steps:.4f} |")
             print(lines[-1], flush=True)
     if args.entries:
-        entry_lines, report["entries"] = entry_report(args.algo, args.entries, args.iterations, args.contrib_defaults)
+        entry_lines, report["entries"] = entry_report(args.algo, args.entries, args.iterations, args.contrib_defaults, params)
         lines += ["", *entry_lines]
     _write(args.out, lines, report)
 

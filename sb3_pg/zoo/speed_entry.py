@@ -172,17 +172,18 @@ def _entry_times(algo: str, env_id: str, rounds: int, seed: int, folder: str, ov
 
 
 def entry_report(
-    algo: str, env_ids: list[str], rounds: int, with_contrib_defaults: bool = False
+    algo: str, env_ids: list[str], rounds: int, with_contrib_defaults: bool = False, params: dict[str, Any] | None = None
 ) -> tuple[list[str], dict[str, Any]]:
     """
     :param with_contrib_defaults: Override each entry with :func:`contrib_defaults`
+    :param params: Hyperparameters set on top of each entry (e.g. ``{"fisher": "kfac"}``)
     :return: the markdown lines of the entries' tables (:func:`entry_tables`), and the numbers behind them
     """
     report: dict[str, Any] = {}
     for env_id in env_ids:
-        overrides = contrib_defaults(env_id) if with_contrib_defaults else None
+        overrides = {**(contrib_defaults(env_id) if with_contrib_defaults else {}), **(params or {})}
         report[env_id] = entry_times(algo, env_id, rounds, overrides=overrides)
-    report["settings"] = {"algo": algo, "rounds": rounds, "contrib_defaults": with_contrib_defaults}
+    report["settings"] = {"algo": algo, "rounds": rounds, "contrib_defaults": with_contrib_defaults, "params": params or {}}
     lines = entry_tables(report)
     print("\n".join(lines), flush=True)
     return lines, report
@@ -194,7 +195,9 @@ def entry_tables(report: dict[str, Any]) -> list[str]:
     entries = {env_id: r for env_id, r in report.items() if env_id != "settings"}
     what = ("sb3-contrib's TRPO defaults (one env, 2048 steps, no VecNormalize) in place of" if settings["contrib_defaults"]
             else "Default")
-    lines = [f"{what} `{settings['algo']}` entries as rl-zoo builds them. Each round runs {BLOCK} iterations of each in "
+    on_top = ", ".join(f"{key}={value!r}" for key, value in settings.get("params", {}).items())
+    with_params = f" (with {on_top})" if on_top else ""
+    lines = [f"{what} `{settings['algo']}` entries as rl-zoo builds them{with_params}. Each round runs {BLOCK} iterations of each in "
              f"turn: env-only, ours (the default: the critic fitted after the policy step), ours with "
              f"overlap_critic_fit=True (the block's last fit waited for within it), sb3-contrib's TRPO (same settings); "
              f"medians over {settings['rounds']} rounds (after one warm-up round), of iterations (of blocks with the "
