@@ -197,7 +197,8 @@ def entry_tables(report: dict[str, Any]) -> list[str]:
             else "Default")
     on_top = ", ".join(f"{key}={value!r}" for key, value in settings.get("params", {}).items())
     with_params = f" (with {on_top})" if on_top else ""
-    lines = [f"{what} `{settings['algo']}` entries as rl-zoo builds them{with_params}. Each round runs {BLOCK} iterations of each in "
+    lines = [f"{what} `{settings['algo']}` entries as rl-zoo builds them{with_params}. Each round runs {BLOCK} iterations "
+             f"of each in "
              f"turn: env-only, ours (the default: the critic fitted after the policy step), ours with "
              f"overlap_critic_fit=True (the block's last fit waited for within it), sb3-contrib's TRPO (same settings); "
              f"medians over {settings['rounds']} rounds (after one warm-up round), of iterations (of blocks with the "
