@@ -28,6 +28,7 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import MaybeCallback, PyTorchObs, RolloutBufferSamples
 from stable_baselines3.common.vec_env import VecEnv
 
+from sb3_pg.acktr import ACKTR
 from sb3_pg.common.arguments import InvalidArgumentError, InvalidArgumentTypeError
 from sb3_pg.common.buffers import PGMaskableDictRolloutBuffer, PGMaskableRolloutBuffer
 from sb3_pg.common.masking import (
@@ -212,4 +213,17 @@ class MaskableTRPO(MaskableMixin, TRPO):
     def learn(self, total_timesteps: int, callback: MaybeCallback = None, log_interval: int | None = 1,  # type: ignore[override]
               tb_log_name: str = "sb3pg_MaskableTRPO", reset_num_timesteps: bool = True, use_masking: bool = True,
               progress_bar: bool = False) -> "MaskableTRPO":
+        return super().learn(total_timesteps, callback, log_interval, tb_log_name, reset_num_timesteps, use_masking, progress_bar)
+
+
+class MaskableACKTR(MaskableMixin, ACKTR):
+    """
+    :class:`~sb3_pg.acktr.ACKTR` with invalid-action masking (see :class:`MaskableMixin`): K-FAC's
+    factors are those of the masked distributions (actions sampled among the valid ones).
+    ACKTR's arguments, except ``use_sde``.
+    """
+
+    def learn(self, total_timesteps: int, callback: MaybeCallback = None, log_interval: int | None = 1,  # type: ignore[override]
+              tb_log_name: str = "sb3pg_MaskableACKTR", reset_num_timesteps: bool = True, use_masking: bool = True,
+              progress_bar: bool = False) -> "MaskableACKTR":
         return super().learn(total_timesteps, callback, log_interval, tb_log_name, reset_num_timesteps, use_masking, progress_bar)

@@ -1,6 +1,7 @@
 """Natural Policy Gradient (thesis Algorithm 3)."""
 
 import math
+from collections.abc import Callable
 from typing import Any, TypeVar
 
 import torch as th
@@ -17,6 +18,19 @@ from sb3_pg.common.policy_parts import actor_parameters, n_observations, observa
 from sb3_pg.common.surrogate import PolicyBatch
 
 SelfNPG = TypeVar("SelfNPG", bound="NPG")
+
+
+class BuiltOnFirstUse:
+    """``v -> product(v)``, with ``product`` built by ``build()`` at the first call (not at all where none comes)."""
+
+    def __init__(self, build: Callable[[], Callable[[th.Tensor], th.Tensor]]):
+        self._build = build
+        self._product: Callable[[th.Tensor], th.Tensor] | None = None
+
+    def __call__(self, vector: th.Tensor) -> th.Tensor:
+        if self._product is None:
+            self._product = self._build()
+        return self._product(vector)
 
 #: ``beta`` where none is given (and no ``target_kl``)
 DEFAULT_LEARNING_RATE = 0.1
@@ -51,7 +65,8 @@ class NPG(PolicyGradientBase):
     :param cg_residual_tol: Conjugate gradient stops once the squared residual is below this
     :param fisher: ``"exact"``: the natural direction by conjugate gradient on exact
         Fisher-vector products; ``"kfac"``: K-FAC's direction (:mod:`sb3_pg.common.kfac`), no
-        conjugate gradient. The step's KL scaling (``target_kl``) uses the exact Fisher either way
+        conjugate gradient. The step's KL scaling (``target_kl``), and TRPO's line search on the
+        exact KL, are the same either way
     :param cg_preconditioner: ``"kfac"``: conjugate gradient preconditioned by K-FAC (the same
         solution in fewer Fisher-vector products); ``None``: plain conjugate gradient
     :param kfac_stat_decay: Decay of K-FAC's running averages of its factors
@@ -275,7 +290,8 @@ class NPG(PolicyGradientBase):
             return observation_rows(obs, th.randperm(n, device=self.device)[: max(1, int(self.fisher_sample_fraction * n))])
         return observation_rows(obs, slice(None, None, self.sub_sampling_factor))
 
-    def _natural_direction(self, batch: PolicyBatch) -> tuple[FisherVectorProduct, ConjugateGradientResult, dict[str, Any]]:
+    def _natural_direction(self, batch: PolicyBatch) -> tuple[Callable[[th.Tensor], th.Tensor], ConjugateGradientResult,
+                                                              dict[str, Any]]:
         """
         Solve ``(F + cg_damping I) x = g`` by conjugate gradient (Algorithm 3 line 6), preconditioned
         by K-FAC where asked; or, with ``fisher="kfac"``, take K-FAC's ``x = F_kfac^-1 g``.
@@ -283,13 +299,15 @@ class NPG(PolicyGradientBase):
         :return: the exact Fisher-vector product (the step's scaling uses it), the direction, and logs
         """
         states = self._fisher_states(batch.observations)
-        fisher_vector_product = FisherVectorProduct(self.policy, batch.params, states, damping=self.cg_damping)
         logs: dict[str, Any] = {}
         if self.kfac is not None:
             logs["kfac_inverses_refreshed"] = float(self.kfac.update(states))
         if self.fisher == "kfac":
             assert self.kfac is not None
-            return fisher_vector_product, ConjugateGradientResult(self.kfac.solve(batch.gradient), float("nan"), 0), logs
+            # The exact products only where the step asks for one (its KL scaling)
+            lazy = BuiltOnFirstUse(lambda: FisherVectorProduct(self.policy, batch.params, states, damping=self.cg_damping))
+            return lazy, ConjugateGradientResult(self.kfac.solve(batch.gradient), float("nan"), 0), logs
+        fisher_vector_product = FisherVectorProduct(self.policy, batch.params, states, damping=self.cg_damping)
         preconditioner = self.kfac.solve if self.cg_preconditioner == "kfac" and self.kfac is not None else None
         result = conjugate_gradient(fisher_vector_product, batch.gradient, self.cg_max_steps, self.cg_residual_tol,
                                     preconditioner=preconditioner)
@@ -305,14 +323,16 @@ class NPG(PolicyGradientBase):
         logs.update(self._step_along(batch, cg.solution, fisher_vector_product))
         return logs
 
-    def _kl_normalised_scale(self, direction: th.Tensor, fisher_vector_product: FisherVectorProduct, max_kl: float) -> float:
+    def _kl_normalised_scale(self, direction: th.Tensor, fisher_vector_product: Callable[[th.Tensor], th.Tensor],
+                             max_kl: float) -> float:
         """``sqrt(2 delta / (x^T F x))`` (thesis eq. 4.13); 0 where ``x^T F x`` is not a positive number."""
         curvature = float(direction.dot(fisher_vector_product(direction)))
         if not math.isfinite(curvature) or curvature <= 1e-12:
             return 0.0
         return math.sqrt(2.0 * max_kl / curvature)
 
-    def _step_along(self, batch: PolicyBatch, direction: th.Tensor, fisher_vector_product: FisherVectorProduct) -> dict[str, Any]:
+    def _step_along(self, batch: PolicyBatch, direction: th.Tensor,
+                    fisher_vector_product: Callable[[th.Tensor], th.Tensor]) -> dict[str, Any]:
         """Algorithm 3 line 7, ``theta_k + alpha_k x``, or the KL-normalised step when ``target_kl`` is set."""
         if self.target_kl is not None:
             step_size = self._kl_normalised_scale(direction, fisher_vector_product, self.target_kl)

@@ -1,5 +1,6 @@
 """Trust Region Policy Optimization (thesis Algorithms 4 and 5)."""
 
+from collections.abc import Callable
 from typing import Any, TypeVar
 
 import torch as th
@@ -8,7 +9,7 @@ from stable_baselines3.common.policies import ActorCriticPolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 
 from sb3_pg.common.arguments import check_line_search_arguments, check_step_size
-from sb3_pg.common.natural_gradient import FisherVectorProduct, backtracking_line_search
+from sb3_pg.common.natural_gradient import backtracking_line_search
 from sb3_pg.common.surrogate import PolicyBatch
 from sb3_pg.npg import NPG
 
@@ -47,7 +48,8 @@ class TRPO(NPG):
     :param cg_residual_tol: Conjugate gradient stops once the squared residual is below this
     :param fisher: ``"exact"``: the natural direction by conjugate gradient on exact
         Fisher-vector products; ``"kfac"``: K-FAC's direction (:mod:`sb3_pg.common.kfac`), no
-        conjugate gradient. The KL scaling and the line search (on the exact KL) stay as they are
+        conjugate gradient. The step's KL scaling (``target_kl``), and TRPO's line search on the
+        exact KL, are the same either way
     :param cg_preconditioner: ``"kfac"``: conjugate gradient preconditioned by K-FAC (the same
         solution in fewer Fisher-vector products); ``None``: plain conjugate gradient
     :param kfac_stat_decay: Decay of K-FAC's running averages of its factors
@@ -225,7 +227,8 @@ class TRPO(NPG):
             check_step_size("learning_rate", learning_rate)
         return learning_rate, None
 
-    def _step_along(self, batch: PolicyBatch, direction: th.Tensor, fisher_vector_product: FisherVectorProduct) -> dict[str, Any]:
+    def _step_along(self, batch: PolicyBatch, direction: th.Tensor,
+                    fisher_vector_product: Callable[[th.Tensor], th.Tensor]) -> dict[str, Any]:
         """Algorithm 5 lines 6-7: the KL-scaled step, shortened by Algorithm 4's line search."""
         assert self.target_kl is not None
         scale = self._kl_normalised_scale(direction, fisher_vector_product, self.target_kl)

@@ -22,6 +22,7 @@ BROKEN = {
         VanillaPG, dict(rollout_buffer_class=RolloutBuffer), "value_target='discounted_return' needs a rollout buffer"),
     "a critic learning rate": (TRPO, dict(learning_rate=1e-3), "learning_rate=0.001 is the learning rate of the Adam critic"),
     "fisher_sample_fraction": (NPG, dict(fisher_sample_fraction=0.5, sub_sampling_factor=2), "both subsample"),
+    "cg_preconditioner='kfac'": (TRPO, dict(cg_preconditioner="kfac", fisher="kfac"), "no conjugate gradient"),
     "NPG's target_kl (the KL-normalised step)": (NPG, dict(target_kl=0.01, learning_rate=0.1), "has no step size"),
 }
 

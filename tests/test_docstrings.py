@@ -6,7 +6,7 @@ import re
 
 import pytest
 
-from sb3_pg import NPG, TRPO, VanillaPG
+from sb3_pg import ACKTR, NPG, TRPO, VanillaPG
 from sb3_pg.common.policy_gradient import PolicyGradientBase
 
 #: (class, parent it is compared with, the arguments it means something else by)
@@ -14,6 +14,7 @@ CLASSES = [
     (VanillaPG, PolicyGradientBase, {"learning_rate"}),
     (NPG, PolicyGradientBase, {"learning_rate", "step_schedule"}),
     (TRPO, NPG, {"learning_rate", "target_kl"}),
+    (ACKTR, NPG, {"learning_rate", "target_kl", "kfac_damping"}),
 ]
 
 
@@ -24,7 +25,7 @@ def documented(cls) -> dict[str, str]:
     return {name: " ".join(text.split()) for name, text in zip(parts[1::2], parts[2::2], strict=True)}
 
 
-@pytest.mark.parametrize("cls", [PolicyGradientBase, VanillaPG, NPG, TRPO])
+@pytest.mark.parametrize("cls", [PolicyGradientBase, VanillaPG, NPG, TRPO, ACKTR])
 def test_every_argument_is_documented_in_order(cls):
     arguments = [name for name in inspect.signature(cls.__init__).parameters if name != "self"]
     assert list(documented(cls)) == arguments

@@ -133,7 +133,7 @@ def test_log_probabilities_entropy_and_kl_are_those_of_the_renormalised_categori
 def test_fisher_vector_product_equals_the_explicit_fisher_of_the_masked_distributions(kind):
     model, data, batch, _ = _masked_batch(MaskableNPG, kind, cg_damping=0.0)
     fisher = explicit_fisher(model.policy, batch.params, data.observations, data.action_masks)
-    fvp, _ = model._natural_direction(batch)
+    fvp, _, _ = model._natural_direction(batch)
     vectors = th.randn(4, len(batch.gradient), generator=th.Generator().manual_seed(1))
     for v in vectors:
         th.testing.assert_close(fvp(v), fisher @ v, atol=1e-5, rtol=1e-4)

@@ -20,7 +20,7 @@ def test_npg_direction_equals_damped_fisher_solve(env_id):
     kwargs = dict(n_steps=32, seed=0, cg_damping=0.1, cg_max_steps=200, cg_residual_tol=1e-14, policy_kwargs=dict(net_arch=[4]))
     model = NPG("MlpPolicy", env_id, **kwargs)
     batch = _batch(model)
-    _, cg = model._natural_direction(batch)
+    _, cg, _ = model._natural_direction(batch)
     fisher = explicit_fisher(model.policy, batch.params, batch.observations)
     expected = th.linalg.solve(fisher + 0.1 * th.eye(len(batch.gradient)), batch.gradient)
     th.testing.assert_close(cg.solution, expected, atol=1e-4, rtol=1e-3)
@@ -80,7 +80,7 @@ def test_every_accepted_trpo_step_is_inside_the_trust_region(env_id):
 def test_trpo_restores_policy_when_line_search_fails():
     model = TRPO("MlpPolicy", "CartPole-v1", n_steps=64, seed=0, policy_kwargs=dict(net_arch=[8]))
     batch = _batch(model)
-    fvp, cg = model._natural_direction(batch)
+    fvp, cg, _ = model._natural_direction(batch)
     before = [p.detach().clone() for p in batch.params]
     logs = model._step_along(batch, -cg.solution, fvp)  # uphill for the loss: cannot improve
     assert logs["line_search_success"] == 0.0 and logs["step_size"] == 0.0

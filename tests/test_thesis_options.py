@@ -118,7 +118,7 @@ def test_fisher_products_on_a_random_fraction_of_the_batch(algo):
     chosen_states = []
     select = model._fisher_states
     model._fisher_states = lambda obs: chosen_states.append(select(obs)) or chosen_states[-1]
-    fvp, _ = model._natural_direction(batch)
+    fvp, _, _ = model._natural_direction(batch)
     (states,) = chosen_states
     # 40 distinct rows of the batch
     rows = [int(th.nonzero((batch.observations == state).all(dim=1))[0]) for state in states]

@@ -51,6 +51,16 @@ def _trpo_raw(trial: optuna.Trial) -> dict[str, Any]:
     }
 
 
+def _acktr_raw(trial: optuna.Trial) -> dict[str, Any]:
+    # The step's two sizes (the trust region and its cap) and K-FAC's damping
+    return {
+        **_suggest_common(trial),
+        "target_kl": trial.suggest_float("target_kl", 1e-4, 5e-2, log=True),
+        "learning_rate": trial.suggest_float("learning_rate", 0.01, 1.0, log=True),
+        "kfac_damping": trial.suggest_categorical("kfac_damping", [0.1, 0.03, 0.01, 0.003, 0.001]),
+    }
+
+
 def convert_params(sampled_params: dict[str, Any]) -> dict[str, Any]:
     """
     :param sampled_params: a trial's raw parameters
@@ -75,3 +85,5 @@ sample_npg_params = _rl_zoo_sampler(
     _npg_raw, "Sampler for NPG: VanillaPG's search space without the learning rate, plus the KL size of the natural step "
     "and the conjugate-gradient settings.")
 sample_trpo_params = _rl_zoo_sampler(_trpo_raw, "Sampler for TRPO: NPG's search space plus the line search's backtracking ratio.")
+sample_acktr_params = _rl_zoo_sampler(
+    _acktr_raw, "Sampler for ACKTR: VanillaPG's search space, the trust region, the step-size cap and K-FAC's damping.")

@@ -1,0 +1,19 @@
+# MaskableACKTR (sb3-pg), rl-zoo format: `sb3-pg train --algo sb3pg_acktr_mask --env ENV`.
+# The masking benchmark's tasks (docs/benchmarks.md, "Invalid-action masking"): rl-zoo-style
+# defaults, that is the class defaults (one env, MlpPolicy 64-64), the same budget for every
+# algorithm, and the share of invalid actions the agent sent logged as rollout/invalid_action_share.
+# The tasks are registered by sb3-pg (sb3_pg.zoo.masked_envs).
+
+# any env without an entry
+default:
+  n_timesteps: !!float 1e5
+  policy: 'MlpPolicy'
+
+InvalidActionDiscrete-v0: &masked-task
+  n_timesteps: !!float 1e5
+  policy: 'MlpPolicy'
+  callback: sb3_pg.common.callbacks.InvalidActionShare
+
+InvalidActionMultiDiscrete-v0: *masked-task
+TicTacToe-v0: *masked-task
+Knapsack-v0: *masked-task
