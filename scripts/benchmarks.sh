@@ -177,12 +177,12 @@ sb3-pg speed --envs CartPole-v1 --iterations 10 --episodes --out $B/speed_episod
 sb3-pg speed --entries HalfCheetah-v5 Hopper-v5 CartPole-v1 --iterations 5 --out $B/speed_entries
 sb3-pg speed --entries CartPole-v1 HalfCheetah-v5 --contrib-defaults --iterations 5 --out $B/speed_contrib_defaults
 # K-FAC (issue 35): ACKTR with its default entries (OpenAI baselines' continuous ACKTR, translated) on the
-# nine tasks, and our TRPO's default entry with the natural direction from K-FAC (fisher=kfac) on four,
+# nine tasks, and our TRPO's default entry with the natural direction from K-FAC (fisher='kfac') on four,
 # 5 seeds each at 1M steps, with checkpoints; two queues (one per core), resumable across sessions
 KFAC_SUITE=(HalfCheetah-v5 Hopper-v5 Walker2d-v5 Ant-v5 Swimmer-v5 Reacher-v5 InvertedPendulum-v5 InvertedDoublePendulum-v5
             Humanoid-v5)
 sb3-pg benchmark --out $B/mujoco --n-jobs $JOBS --seeds 0 1 2 3 4 --x-axis timesteps --eval-episodes 10 \
   --checkpoint-freq 250000 --runs "${KFAC_SUITE[@]/#/sb3pg_acktr:}"
 sb3-pg benchmark --out $B/mujoco --n-jobs $JOBS --seeds 0 1 2 3 4 --x-axis timesteps --eval-episodes 10 \
-  --checkpoint-freq 250000 --runs "sb3pg_trpo:HalfCheetah-v5+fisher=kfac" "sb3pg_trpo:Hopper-v5+fisher=kfac" \
-  "sb3pg_trpo:Walker2d-v5+fisher=kfac" "sb3pg_trpo:Ant-v5+fisher=kfac"
+  --checkpoint-freq 250000 --runs "sb3pg_trpo:HalfCheetah-v5+fisher='kfac'" "sb3pg_trpo:Hopper-v5+fisher='kfac'" \
+  "sb3pg_trpo:Walker2d-v5+fisher='kfac'" "sb3pg_trpo:Ant-v5+fisher='kfac'"
