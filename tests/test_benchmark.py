@@ -205,8 +205,16 @@ def test_failed_run_is_reported_and_left_out(tmp_path, capsys):
     spec = "sb3pg_trpo:CartPole-v1+target_kl=-1"
     with pytest.raises(UsageError, match="no finished runs"):
         main(["--runs", spec, "--seeds", "0", "-n", "64", "--out", str(tmp_path)])
-    assert "FAILED" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    # The cause on the console, not only in the run's stdout.txt: the command's one-line error and its last lines
+    assert "FAILED" in out and "sb3-pg: error:" in out and "target_kl must be" in out and "the last lines of" in out, out
     assert not (run_folder(tmp_path, parse_spec(spec), 0) / "result.json").exists()
+
+
+def test_a_budget_rounded_up_to_whole_batches_says_so(tmp_path, capsys):
+    main(["--runs", "sb3pg_vpg:CartPole-v1+n_envs=1+n_steps=128", "--seeds", "0", "-n", "200", "--out", str(tmp_path)])
+    out = capsys.readouterr().out
+    assert "256 steps (-n 200 rounded up to whole batches of 128 steps)" in out, out
 
 
 def test_spec_folder_is_a_safe_name():

@@ -10,9 +10,12 @@
 # - the nine MuJoCo tasks: OpenAI baselines' continuous-control ACKTR (acktr/run_mujoco.py and
 #   acktr_cont.py): one env, 2500 steps a batch, gamma 0.99, lambda 0.97, 64-64 tanh Gaussian
 #   policy with its log std from 0, observations normalised by a running mean and std (its
-#   ZFilter; rewards not), K-FAC's stats decay 0.99, damping 0.01, factors inverted every 2
-#   updates, and its adaptive step size that keeps the mean KL near desired_kl = 0.002 written as
-#   the trust region target_kl 0.002 with eta_max 1 (the paper's rule); its critic (a 64-64 ELU
+#   ZFilter; rewards not), standardised advantages, K-FAC's damping 0.01, factors inverted every
+#   2 updates, and its adaptive step size that keeps the mean KL near desired_kl = 0.002 written as
+#   the trust region target_kl 0.002 with eta_max 1 (the paper's rule). K-FAC's stats decay is
+#   0.95, not baselines' 0.99: its adaptive step size made up for the lag of a slow average (the
+#   factors of the policy 100 updates back, whose std was larger), the paper's rule does not (with
+#   0.99, seed 0 of HalfCheetah took steps of 5x delta by the exact KL). Its critic (a 64-64 ELU
 #   network fitted by K-FAC for 25 full-batch steps at rate 0.001) as our Adam fit of the
 #   lambda-return, 25 full-batch steps at 0.001, with the policy's tanh (SB3 has one activation
 #   for both networks).
@@ -86,9 +89,10 @@ HalfCheetah-v5: &baselines-acktr
   n_steps: 2500
   gamma: 0.99
   gae_lambda: 0.97
+  normalize_advantage: true
   target_kl: 0.002
   learning_rate: 1.0
-  kfac_stat_decay: 0.99
+  kfac_stat_decay: 0.95
   kfac_damping: 0.01
   kfac_inverse_update_freq: 2
   value_fitter: 'adam'

@@ -177,7 +177,7 @@ def run_one(out: Path, spec: Spec, seed: int, n_timesteps: int | None, checkpoin
     wall_time = sum(attempt["seconds"] for attempt in attempts)
     if finished.returncode != 0:
         how = "interrupted" if finished.returncode in (130, 143, -2, -15) else f"exit {finished.returncode}"
-        print(f"FAILED {spec.label} seed {seed} ({how}): see {folder / 'stdout.txt'}", flush=True)
+        print(f"FAILED {spec.label} seed {seed} ({how}): {failure_report(folder / 'stdout.txt')}", flush=True)
         return {}
     if spec.algo not in PEER_ALGOS and finished_run(folder) is None:
         # Trained to its budget and saved: finished.json says so (an interrupted run exits non-zero, and has none)
@@ -188,14 +188,33 @@ def run_one(out: Path, spec: Spec, seed: int, n_timesteps: int | None, checkpoin
     timesteps = int(series(rows, "time/total_timesteps")[-1])
     # FPS as SB3 logs it: timesteps over the time inside learn() (no start-up, no env creation;
     # of the last attempt, for a resumed run)
+    iterations = len(series(rows, "time/iterations"))
     result = dict(label=spec.label, algo=spec.algo, env=spec.env, seed=seed, timesteps=timesteps,
-                  iterations=len(series(rows, "time/iterations")), wall_time_s=wall_time,
+                  iterations=iterations, wall_time_s=wall_time,
                   fps=float(series(rows, "time/fps")[-1]), resumes=len(attempts) - 1,
-                  command=" ".join(command[1:]))
+                  command=" ".join(command[1:]), average_return=float(series(rows, "rollout/ep_rew_mean")[-1]))
     result_path.write_text(json.dumps(result, indent=1))
-    print(f"done {spec.label} seed {seed}: {timesteps} steps in {wall_time:.0f} s, "
-          f"AverageReturn {series(rows, 'rollout/ep_rew_mean')[-1]:.1f}", flush=True)
+    print(f"done {done_line(result, n_timesteps)}", flush=True)
     return result
+
+
+def done_line(result: dict[str, Any], n_timesteps: int | None) -> str:
+    """:return: what a finished run reports: its steps (and a budget rounded up to whole batches), time and AverageReturn"""
+    rounded = ""
+    if n_timesteps is not None and result["timesteps"] > n_timesteps and result["iterations"]:
+        batch = result["timesteps"] // result["iterations"]
+        rounded = f" (-n {n_timesteps} rounded up to whole batches of {batch} steps)"
+    return (f"{result['label']} seed {result['seed']}: {result['timesteps']} steps{rounded} in {result['wall_time_s']:.0f} s, "
+            f"AverageReturn {result['average_return']:.1f}")
+
+
+def failure_report(stdout: Path, n_lines: int = 12) -> str:
+    """:return: why a run failed, from its output: the command's one-line error where it printed one, then its last lines"""
+    lines = stdout.read_text(errors="replace").splitlines() if stdout.exists() else []
+    errors = [line for line in lines if line.startswith("sb3-pg: error:")]
+    tail = "\n".join(f"    {line}" for line in lines[-n_lines:])
+    cause = f"{errors[-1]}\n" if errors else ""
+    return f"{cause}  the last lines of {stdout}:\n{tail}"
 
 
 DEFAULT_SEEDS = [0, 1, 2, 3, 4]

@@ -33,8 +33,9 @@ from sb3_pg.zoo.config import EXPERIMENTS, UsageError, closest, experiment
 #: What the commands import from the zoo extra (``pip install "sb3-pg[zoo]"``)
 ZOO_EXTRA_MODULES = ("rl_zoo3", "yaml", "optuna", "sb3_contrib")
 
-# What a bare `sb3-pg` trains: the thesis's Table 4.2 TRPO on CartPole-v0, in about a minute
-DEFAULT_TRAIN_ARGS = ["--experiment", "table4.2-cartpole", "--seed", "0", "--num-threads", "1", "-P"]
+# What a bare `sb3-pg` trains: the thesis's Table 4.2 TRPO on CartPole-v0, in about a minute, with a
+# progress bar, a line per evaluation and a closing block (--verbose 2: rl-zoo's logger tables too)
+DEFAULT_TRAIN_ARGS = ["--experiment", "table4.2-cartpole", "--seed", "0", "--num-threads", "1", "-P", "--verbose", "0"]
 
 
 def _check_zoo_extra() -> None:
@@ -255,6 +256,41 @@ def _plot_command(name: str) -> Callable[[list[str]], None]:
     return command
 
 
+def plot_train(argv: list[str]) -> None:
+    """
+    rl_zoo3's ``plot_train``, plus ``--out PATH``: the figure saved as a PNG there. Without a
+    display (matplotlib's non-interactive backend) it is saved too, to ``plot_train_<env>.png``
+    in the log folder, where rl_zoo3's ``plt.show()`` would show nothing; the path is printed.
+    """
+    parser = argparse.ArgumentParser(add_help=False, allow_abbrev=False)
+    parser.add_argument("--out", type=Path, default=None)
+    parser.add_argument("--env", nargs="+", default=[])
+    parser.add_argument("-f", "--exp-folder", default=None)
+    known, _ = parser.parse_known_args(argv)
+    rest = list(argv)
+    if known.out is not None:
+        index = rest.index("--out")
+        del rest[index : index + 2]
+    import matplotlib
+
+    if known.out is not None:
+        matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from rl_zoo3 import plots
+
+    interactive = matplotlib.get_backend().lower() not in ("agg", "pdf", "ps", "svg", "cairo", "template")
+    _run_with_argv("plot_train", rest, plots.plot_train)
+    if known.out is None and interactive:
+        return  # shown on the display
+    out = known.out or Path(known.exp_folder or ".") / f"plot_train_{'_'.join(known.env) or 'envs'}.png"
+    if not plt.get_fignums():
+        raise UsageError(f"plot_train drew no figure (no runs of {' '.join(known.env)} under {known.exp_folder}?)")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    plt.gcf().savefig(out, dpi=100)
+    plt.close("all")
+    print(f"saved the plot to {out}" + ("" if known.out is not None else " (no display; --out PATH to choose where)"))
+
+
 def list_experiments(argv: list[str]) -> None:
     """Print the thesis experiments: name, algorithm, env, source and the grid the thesis varies."""
     print(f"{'experiment':<24} {'algo':<11} {'env':<26} source")
@@ -279,7 +315,7 @@ COMMANDS: dict[str, Callable[[list[str]], None]] = {
     "enjoy": enjoy,
     "record_video": _module_command("rl_zoo3.record_video"),
     "record_training": _module_command("rl_zoo3.record_training"),
-    "plot_train": _plot_command("plot_train"),
+    "plot_train": plot_train,
     "plot_from_file": _plot_command("plot_from_file"),
     "all_plots": _plot_command("all_plots"),
     "experiments": list_experiments,

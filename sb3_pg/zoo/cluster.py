@@ -237,7 +237,7 @@ def run_on_ray(address: str, out: Path, jobs: list[tuple[Any, int]], n_timesteps
 
 def _run_grid(ray: Any, address: str, out: Path, jobs: list[tuple[Any, int]], n_timesteps: int | None, checkpoint_freq: int,
               cpus_per_run: float) -> list[dict[str, Any]]:
-    from sb3_pg.zoo.benchmark import run_folder
+    from sb3_pg.zoo.benchmark import done_line, failure_report, run_folder
 
     task = ray.remote(max_retries=MAX_RETRIES)(train_on_node)
     todo = []
@@ -283,10 +283,11 @@ def _run_grid(ray: Any, address: str, out: Path, jobs: list[tuple[Any, int]], n_
                 unpack(answer["folder"], run_folder(out, spec, seed))
             if answer["result"]:
                 finished.append(answer["result"])
-                print(f"done on {answer['result']['hostname']} ({answer['result']['node_id'][:8]}): {spec.label} seed {seed}",
-                      flush=True)
+                print(f"done on {answer['result']['hostname']} ({answer['result']['node_id'][:8]}): "
+                      f"{done_line(answer['result'], n_timesteps)}", flush=True)
             else:
-                print(f"FAILED {spec.label} seed {seed}: see {run_folder(out, spec, seed) / 'stdout.txt'}", flush=True)
+                print(f"FAILED {spec.label} seed {seed}: {failure_report(run_folder(out, spec, seed) / 'stdout.txt')}",
+                      flush=True)
     holding = ray.get(store.held.remote()) if store is not None else 0
     print(f"ray: {len(finished)} runs finished, {len(failed)} failed; the checkpoint store holds {holding} archives",
           flush=True)

@@ -2,14 +2,17 @@
 
 import contextlib
 import inspect
+import io
 import os
 import shutil
 import signal
 import sys
+import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any, ClassVar
 
+import numpy as np
 import rl_zoo3.exp_manager
 from gymnasium.error import DependencyNotInstalled
 from rl_zoo3.callbacks import TrialEvalCallback
@@ -241,6 +244,7 @@ class SB3PGExperimentManager(ExperimentManager):
         if self.resumed is not None:
             steps = max(0, self.n_timesteps - model.num_timesteps)
             self._resume(model, eval_callbacks)
+        self._learn_started = time.time()
         # rl-zoo's --log-interval: -1 the algorithm's default (1), below -1 no logs
         log_interval = 1 if self.log_interval == -1 else self.log_interval if self.log_interval > -1 else None
         try:
@@ -280,6 +284,29 @@ class SB3PGExperimentManager(ExperimentManager):
         # The final model is saved: the run needs its checkpoint no more
         if self.checkpoint_freq:
             remove_checkpoint(run)
+        print("\n".join(self._closing_lines(model)), flush=True)
+
+    def _closing_lines(self, model: BaseAlgorithm) -> list[str]:
+        """:return: what a finished run says last: what it trained, how well it does, where it is, what to run next"""
+        env, run = self.env_name.gym_id, Path(self.save_path)
+        folder = Path(self.log_path).parent
+        elapsed = time.time() - getattr(self, "_learn_started", time.time())
+        evaluated = [c for c in self._eval_callbacks() if len(c.evaluations_results)]
+        if evaluated:
+            last = np.asarray(evaluated[0].evaluations_results[-1], dtype=float)
+            how_well = (f"last evaluation (step {evaluated[0].evaluations_timesteps[-1]}): mean return {last.mean():.1f} "
+                        f"+/- {last.std():.1f} over {len(last)} episodes, deterministic")
+        else:
+            rewards = [info["r"] for info in model.ep_info_buffer] if model.ep_info_buffer else []
+            how_well = (f"mean training return {np.mean(rewards):.1f} over its last {len(rewards)} episodes (no evaluation)"
+                        if rewards else "no episode finished")
+        run_id = run.name.rsplit("_", 1)[-1]
+        return ["", f"Trained {self.algo} on {env}: {model.num_timesteps} steps in {elapsed:.0f} s; {how_well}.",
+                f"Saved to {run / (env + '.zip')} (config, monitors and logs beside it in {run}).", "Next:",
+                f"  watch it:       sb3-pg enjoy --algo {self.algo} --env {env} -f {folder} --exp-id {run_id}",
+                f"  plot it:        sb3-pg plot_train --algo {self.algo} --env {env} -f {folder}",
+                f"  train it more:  sb3-pg train --algo {self.algo} --env {env} -f {folder} -i {run / (env + '.zip')}",
+                "  every logged value of each iteration: add --verbose 2 (or --progress-csv for progress.csv)"]
 
     def _report_interrupted(self, model: BaseAlgorithm) -> None:
         folder = checkpoint_folder(Path(self.save_path)) if self.checkpoint_freq else None
@@ -295,6 +322,12 @@ class SB3PGExperimentManager(ExperimentManager):
     def create_callbacks(self):
         with masked_evaluation(self.algo):
             super().create_callbacks()
+        if self.verbose < 2:
+            # One line per evaluation (rl-zoo's EvalCallback prints three; --verbose 2 keeps them)
+            for callback in self._eval_callbacks():
+                callback.verbose = 0
+                callback.callback = EvaluationLine()
+                callback.callback.parent = callback
 
     def objective(self, trial: Any) -> float:
         with masked_evaluation(self.algo):
@@ -340,7 +373,9 @@ class SB3PGExperimentManager(ExperimentManager):
     def read_hyperparameters(self) -> tuple[dict[str, Any], dict[str, Any]]:
         self._warn_if_default_entry()
         try:
-            hyperparams, saved_hyperparams = super().read_hyperparameters()
+            # rl_zoo3 prints every hyperparameter: at --verbose 0, they are in config.yml instead
+            with contextlib.redirect_stdout(io.StringIO()) if self.verbose == 0 else contextlib.nullcontext():
+                hyperparams, saved_hyperparams = super().read_hyperparameters()
         except ValueError as error:
             if not str(error).startswith("Hyperparameters not found"):  # rl_zoo3's: no entry for this env
                 raise
@@ -370,6 +405,19 @@ class SB3PGExperimentManager(ExperimentManager):
                 raise UsageError(f"{self.env_name.gym_id} needs an optional dependency: pip install \"sb3-pg[{extra}]\" "
                                  f"({str(error).splitlines()[0]})") from error
             raise UsageError(f"{self.algo} on {self.env_name.gym_id}: {error}") from error
+
+
+class EvaluationLine(BaseCallback):
+    """After each evaluation of an ``EvalCallback`` (its ``callback_after_eval``): one line, the result and the best so far."""
+
+    def _on_step(self) -> bool:
+        evaluation = self.parent
+        assert isinstance(evaluation, EvalCallback)
+        returns = np.asarray(evaluation.evaluations_results[-1], dtype=float) if evaluation.evaluations_results else None
+        if returns is not None:
+            print(f"eval at step {self.num_timesteps}: mean return {returns.mean():.1f} +/- {returns.std():.1f} over "
+                  f"{len(returns)} episodes (best {evaluation.best_mean_reward:.1f})", flush=True)
+        return True
 
 
 class PurgingTensorBoardOutputFormat(TensorBoardOutputFormat):
