@@ -20,7 +20,8 @@ def test_the_command_without_the_zoo_extra_names_it(command):
     result = subprocess.run([sys.executable, "-c", _missing_zoo_extra_code(), *command], capture_output=True, text=True,
                             timeout=120)
     assert result.returncode == 2, result.stderr[-2000:]
-    assert result.stderr.startswith('sb3-pg: error: the sb3-pg command needs the zoo extra: pip install "sb3-pg[zoo]"')
+    assert result.stderr.startswith('sb3-pg: error: the sb3-pg command needs the zoo extra: pip install -e ".[zoo]" in the '
+                                    'sb3-pg checkout')
     assert "rl_zoo3" in result.stderr and "yaml" in result.stderr and result.stderr.count("\n") == 1
 
 
@@ -39,7 +40,8 @@ def test_benchmark_ray_without_ray_names_the_extra(tmp_path):
             f"main(['benchmark', '--ray', 'auto', '--runs', 'sb3pg_trpo:CartPole-v1', '--out', {str(tmp_path)!r}])")
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert result.returncode == 2
-    assert result.stderr == 'sb3-pg: error: --ray needs Ray: pip install "sb3-pg[ray]"\n'
+    assert result.stderr == ('sb3-pg: error: --ray needs Ray: pip install "ray>=2.61" (or pip install -e ".[ray]" in the sb3-pg '
+                             'checkout)\n')
 
 
 def test_the_sdist_and_the_wheel_carry_no_benchmark_data(tmp_path):

@@ -30,7 +30,7 @@ from typing import Any, NamedTuple
 
 from sb3_pg.zoo.config import EXPERIMENTS, UsageError, closest, experiment
 
-#: What the commands import from the zoo extra (``pip install "sb3-pg[zoo]"``)
+#: What the commands import from the zoo extra (``pip install -e ".[zoo]"`` in the sb3-pg checkout)
 ZOO_EXTRA_MODULES = ("rl_zoo3", "yaml", "optuna", "sb3_contrib")
 
 # What a bare `sb3-pg` trains: the thesis's Table 4.2 TRPO on CartPole-v0, in about a minute, with a
@@ -47,7 +47,8 @@ def _check_zoo_extra() -> None:
         except ImportError:
             missing.append(module)
     if missing:
-        raise UsageError(f"the sb3-pg command needs the zoo extra: pip install \"sb3-pg[zoo]\" (missing: {', '.join(missing)})")
+        raise UsageError(f"the sb3-pg command needs the zoo extra: pip install -e \".[zoo]\" in the sb3-pg checkout (missing: "
+                         f"{', '.join(missing)})")
 
 
 def _pre_parser() -> argparse.ArgumentParser:

@@ -39,7 +39,7 @@ MAX_RETRIES = 3
 
 def import_ray() -> Any:
     """:raises UsageError: naming the extra, where Ray is not installed"""
-    return import_extra("ray", '--ray needs Ray: pip install "sb3-pg[ray]"')
+    return import_extra("ray", '--ray needs Ray: pip install "ray>=2.61" (or pip install -e ".[ray]" in the sb3-pg checkout)')
 
 
 def pack(folder: Path) -> bytes:

@@ -402,7 +402,7 @@ class SB3PGExperimentManager(ExperimentManager):
                 raise
             if isinstance(error, DependencyNotInstalled):  # e.g. Box2D or MuJoCo missing
                 extra = "mujoco" if "mujoco" in str(error).lower() else "box2d"
-                raise UsageError(f"{self.env_name.gym_id} needs an optional dependency: pip install \"sb3-pg[{extra}]\" "
+                raise UsageError(f"{self.env_name.gym_id} needs an optional dependency: pip install \"gymnasium[{extra}]\" "
                                  f"({str(error).splitlines()[0]})") from error
             raise UsageError(f"{self.algo} on {self.env_name.gym_id}: {error}") from error
 

@@ -1,7 +1,7 @@
 """
 Tianshou's TRPO, NPG and REINFORCE as benchmark peers: ``sb3-pg benchmark --runs
 tianshou_trpo:Hopper-v5`` (or ``tianshou_npg:``, ``tianshou_reinforce:``) trains Tianshou 2.0.1
-(``pip install "sb3-pg[peers]"``) with the settings of its own MuJoCo examples
+(``pip install "tianshou==2.0.1"``, the ``peers`` extra) with the settings of its own MuJoCo examples
 (``examples/mujoco/mujoco_{trpo,npg,reinforce}.py`` in thu-ml/tianshou), through Tianshou's own
 trainer, and writes what our runs write: ``progress.csv`` with ``time/iterations``,
 ``time/total_timesteps``, ``time/time_elapsed``, ``time/fps`` and ``rollout/ep_rew_mean`` (the
@@ -61,7 +61,7 @@ BUFFER_SIZE = 4096
 
 
 def _import_tianshou() -> Any:
-    return import_extra("tianshou", 'tianshou_* runs need Tianshou: pip install "sb3-pg[peers]"')
+    return import_extra("tianshou", 'tianshou_* runs need Tianshou: pip install "tianshou==2.0.1"')
 
 
 def build(algo: str, env_id: str, total_timesteps: int) -> Any:
