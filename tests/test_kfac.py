@@ -253,3 +253,15 @@ def test_maskable_trpo_takes_the_kfac_direction_of_the_masked_policy():
 def test_bad_kfac_arguments_are_clear_errors(bad, message):
     with pytest.raises(ValueError, match=message):
         TRPO("MlpPolicy", "Pendulum-v1", **bad)
+
+
+def test_the_log_std_block_of_a_diagonal_gaussian_is_the_exact_fisher_with_or_without_products():
+    # 2 I without products; the same from the exact Fisher-vector products of a policy whose
+    # log_std is not alone outside the factored layers (a custom extractor's norm layer with it)
+    model = NPG("MlpPolicy", "Pendulum-v1", seed=0, policy_kwargs=dict(net_arch=[4]))
+    kfac = KroneckerFactoredFisher(model.policy, actor_parameters(model.policy))
+    states = _pendulum_states(32)
+    assert kfac._log_std_alone()
+    th.testing.assert_close(kfac.exact_batch_block(states), 2.0 * th.eye(1))
+    kfac._log_std_alone = lambda: False  # the general path: one exact product per number
+    th.testing.assert_close(kfac.exact_batch_block(states), 2.0 * th.eye(1), rtol=1e-5, atol=1e-6)

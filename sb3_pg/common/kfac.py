@@ -15,7 +15,8 @@ An ``nn.Conv2d`` (``groups=1``) is factored over its patches: ``A`` averages the
 products over the batch and the positions, ``G`` sums the output gradients' over the positions
 and averages over the batch. Every other parameter of the actor (the state-independent
 ``log_std``, gSDE's, a norm layer's) gets an exact block of its own: the Fisher restricted to
-those parameters, from exact Fisher-vector products. Blocks are independent (block-diagonal).
+those parameters, from exact Fisher-vector products (a diagonal Gaussian's ``log_std`` alone:
+``2 I``, its exact value at every state, with no product). Blocks are independent (block-diagonal).
 
 The factors are running averages, ``X <- decay X + (1 - decay) X_batch``, damped by factored
 Tikhonov damping, ``(A + pi sqrt(lambda) I) (x) (G + sqrt(lambda) / pi I)`` with
@@ -29,6 +30,7 @@ from typing import Any
 
 import torch as th
 import torch.nn.functional as F
+from stable_baselines3.common.distributions import DiagGaussianDistribution
 from stable_baselines3.common.policies import ActorCriticPolicy
 from stable_baselines3.common.type_aliases import PyTorchObs
 from torch import nn
@@ -208,10 +210,20 @@ class KroneckerFactoredFisher:
         values, vectors = th.linalg.eigh((hessian + hessian.transpose(1, 2)).double() / 2)
         return (vectors * values.clamp(min=0).sqrt().unsqueeze(1)).to(first.dtype)
 
+    def _log_std_alone(self) -> bool:
+        """Whether the only parameter outside the factored layers is a diagonal Gaussian's state-independent ``log_std``"""
+        log_std = getattr(self.policy, "log_std", None)
+        return (type(self.policy.action_dist) is DiagGaussianDistribution and len(self.exact_params) == 1
+                and self.exact_params[0] is log_std)
+
     def exact_batch_block(self, obs: PyTorchObs) -> th.Tensor | None:
         """:return: the exact Fisher of the mean KL over :attr:`exact_params` at these states, or ``None`` where there are none"""
         if not self.exact_params:
             return None
+        if self._log_std_alone():
+            # A diagonal Gaussian's Fisher in its log std is 2 I at every state (and 0 between it and the mean)
+            n = self.unfactored_parameter_count
+            return 2.0 * th.eye(n, dtype=self.params[0].dtype, device=self.params[0].device)
         product = FisherVectorProduct(self.policy, self.exact_params, obs)
         n = self.unfactored_parameter_count
         columns = [product(column) for column in th.eye(n, dtype=self.params[0].dtype, device=self.params[0].device)]
