@@ -19,6 +19,9 @@ import pytest
 from sb3_pg.zoo.checkpoints import FINISHED, POINTER, checkpoint_folder, read_state
 from tests.helpers import wait_until
 
+# Real processes trained, signalled and resumed: end to end (.ci/run's own step)
+pytestmark = pytest.mark.e2e
+
 BUDGET, FREQ = 8192, 2048
 TRAIN = ["--algo", "sb3pg_vpg", "--env", "CartPole-v1", "--seed", "0", "-n", str(BUDGET), "--checkpoint-freq", str(FREQ),
          "--progress-csv", "--verbose", "0", "--num-threads", "1", "-params", "n_envs:2", "n_steps:512"]
