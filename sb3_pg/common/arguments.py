@@ -62,7 +62,7 @@ def check_positive(name: str, value: Any, allow_zero: bool = False) -> None:
         raise InvalidArgumentError(f"{name} must be a finite number {bound}, got {value!r}")
 
 
-def check_choice(name: str, value: Any, choices: tuple[str, ...]) -> None:
+def check_choice(name: str, value: Any, choices: tuple[Any, ...]) -> None:
     """:raises InvalidArgumentError: unless ``value`` is one of ``choices``"""
     if value not in choices:
         raise InvalidArgumentError(f"{name} must be one of {choices}, got {value!r}")
@@ -210,17 +210,13 @@ def check_natural_gradient_arguments(arguments: Mapping[str, Any]) -> None:
 
 def check_kfac_arguments(arguments: Mapping[str, Any]) -> None:
     """The natural direction's source and K-FAC's settings (:mod:`sb3_pg.common.kfac`)."""
-    if arguments["fisher"] not in FISHERS:
-        raise InvalidArgumentError(f"fisher must be one of {FISHERS}, got {arguments['fisher']!r}")
-    if arguments["cg_preconditioner"] not in CG_PRECONDITIONERS:
-        raise InvalidArgumentError(f"cg_preconditioner must be one of {CG_PRECONDITIONERS}, "
-                                   f"got {arguments['cg_preconditioner']!r}")
+    check_choice("fisher", arguments["fisher"], FISHERS)
+    check_choice("cg_preconditioner", arguments["cg_preconditioner"], CG_PRECONDITIONERS)
     check_unit_interval("kfac_stat_decay", arguments["kfac_stat_decay"], open_right=True)
     if arguments["kfac_damping"] is not None:
         check_positive("kfac_damping", arguments["kfac_damping"])
     check_positive_int("kfac_inverse_update_freq", arguments["kfac_inverse_update_freq"])
-    if arguments["kfac_estimate"] not in KFAC_ESTIMATES:
-        raise InvalidArgumentError(f"kfac_estimate must be one of {KFAC_ESTIMATES}, got {arguments['kfac_estimate']!r}")
+    check_choice("kfac_estimate", arguments["kfac_estimate"], KFAC_ESTIMATES)
 
 
 def check_line_search_arguments(target_kl: Any, shrinking_factor: Any, max_iter: Any, accept_ratio: Any) -> None:

@@ -36,7 +36,7 @@ from stable_baselines3.common.type_aliases import PyTorchObs
 from torch import nn
 
 from sb3_pg.common.natural_gradient import FisherVectorProduct
-from sb3_pg.common.policy_parts import actor_module, kl_per_state, torch_distribution
+from sb3_pg.common.policy_parts import actor_module, kl_per_state, summed_per_state, torch_distribution
 
 #: The layers K-FAC factors
 FACTORED_LAYERS = (nn.Linear, nn.Conv2d)
@@ -51,24 +51,22 @@ def can_factor(layer: nn.Module) -> bool:
     return isinstance(layer, nn.Linear)
 
 
-def sample_log_prob(distribution: Any, actions: Any = None) -> tuple[th.Tensor, Any]:
+def sample_log_prob(distribution: Any, actions: Any = None) -> th.Tensor:
     """
     :param distribution: A torch distribution (a list of them for MultiCategorical), as
         :func:`~sb3_pg.common.policy_parts.torch_distribution` gives
     :param actions: Actions to score; ``None``: sampled from ``distribution`` (without a graph)
-    :return: ``log pi(a|s)`` per state (summed over independent action dimensions), and the actions
+    :return: ``log pi(a|s)`` per state (summed over independent action dimensions)
     """
     if isinstance(distribution, list):
         if actions is None:
             with th.no_grad():
                 actions = th.stack([part.sample() for part in distribution], dim=1)
-        return th.stack([part.log_prob(actions[:, i]) for i, part in enumerate(distribution)], dim=1).sum(dim=1), actions
+        return th.stack([part.log_prob(actions[:, i]) for i, part in enumerate(distribution)], dim=1).sum(dim=1)
     if actions is None:
         with th.no_grad():
             actions = distribution.sample()
-    log_prob = distribution.log_prob(actions)
-    # Categorical gives (n,), Normal and Bernoulli (n, action_dim)
-    return (log_prob.flatten(start_dim=1).sum(dim=1) if log_prob.dim() > 1 else log_prob), actions
+    return summed_per_state(distribution.log_prob(actions))
 
 
 Layer = nn.Linear | nn.Conv2d
@@ -122,14 +120,12 @@ class KroneckerFactoredFisher:
         self.inverse_update_freq = inverse_update_freq
         module = actor_module(policy)
         wanted = {id(p) for p in self.params}
-        seen: set[int] = set()
         self.layers: list[Layer] = []
-        for layer in module.modules():
+        for layer in module.modules():  # each module once, however many names it has
             own = list(layer.parameters(recurse=False))
-            if id(layer) in seen or not own or not can_factor(layer) or not all(id(p) in wanted for p in own):
+            if not own or not can_factor(layer) or not all(id(p) in wanted for p in own):
                 continue
             assert isinstance(layer, FACTORED_LAYERS)
-            seen.add(id(layer))
             self.layers.append(layer)
         factored = {id(p) for layer in self.layers for p in layer.parameters(recurse=False)}
         #: The actor's parameters outside the factored layers: an exact block of their own
@@ -178,7 +174,7 @@ class KroneckerFactoredFisher:
             columns = [th.autograd.grad(distribution_inputs[0], layer_outputs, grad_outputs=roots[:, :, k], retain_graph=True)
                        for k in range(roots.shape[2])]
         else:
-            log_prob, _ = sample_log_prob(torch_distribution(self.policy, distribution_inputs), actions)
+            log_prob = sample_log_prob(torch_distribution(self.policy, distribution_inputs), actions)
             n_states = log_prob.shape[0]
             # The sum: each state's log-probability depends on its own row of each output only
             columns = [th.autograd.grad(log_prob.sum(), layer_outputs)]
@@ -220,14 +216,12 @@ class KroneckerFactoredFisher:
         """:return: the exact Fisher of the mean KL over :attr:`exact_params` at these states, or ``None`` where there are none"""
         if not self.exact_params:
             return None
+        eye = th.eye(self.unfactored_parameter_count, dtype=self.params[0].dtype, device=self.params[0].device)
         if self._log_std_alone():
             # A diagonal Gaussian's Fisher in its log std is 2 I at every state (and 0 between it and the mean)
-            n = self.unfactored_parameter_count
-            return 2.0 * th.eye(n, dtype=self.params[0].dtype, device=self.params[0].device)
+            return 2.0 * eye
         product = FisherVectorProduct(self.policy, self.exact_params, obs)
-        n = self.unfactored_parameter_count
-        columns = [product(column) for column in th.eye(n, dtype=self.params[0].dtype, device=self.params[0].device)]
-        block = th.stack(columns, dim=1)
+        block = th.stack([product(column) for column in eye], dim=1)
         return (block + block.T) / 2  # symmetric up to rounding
 
     def update(self, obs: PyTorchObs, actions: Any = None) -> bool:
@@ -242,18 +236,20 @@ class KroneckerFactoredFisher:
         batch_a, batch_g = self.batch_factors(obs, actions)
         exact = self.exact_batch_block(obs)
         first = self.n_updates == 0
-        decay = self.stat_decay
         for i in range(len(self.layers)):
-            old_a, old_g = self.factors_a[i], self.factors_g[i]
-            self.factors_a[i] = batch_a[i] if first or old_a is None else decay * old_a + (1 - decay) * batch_a[i]
-            self.factors_g[i] = batch_g[i] if first or old_g is None else decay * old_g + (1 - decay) * batch_g[i]
+            self.factors_a[i] = self._averaged(None if first else self.factors_a[i], batch_a[i])
+            self.factors_g[i] = self._averaged(None if first else self.factors_g[i], batch_g[i])
         if exact is not None:
-            self.exact_block = exact if first or self.exact_block is None else decay * self.exact_block + (1 - decay) * exact
+            self.exact_block = self._averaged(None if first else self.exact_block, exact)
         refresh = self.n_updates % self.inverse_update_freq == 0
         self.n_updates += 1
         if refresh:
             self.refresh_inverses()
         return refresh
+
+    def _averaged(self, old: th.Tensor | None, batch: th.Tensor) -> th.Tensor:
+        """:return: the running average with this batch's statistics (the batch's alone where there is none yet)"""
+        return batch if old is None else self.stat_decay * old + (1 - self.stat_decay) * batch
 
     def damped_factors(self, index: int) -> tuple[th.Tensor, th.Tensor]:
         """:return: layer ``index``'s factors with factored Tikhonov damping"""

@@ -273,6 +273,10 @@ def kl_per_state(old: th.distributions.Distribution | list, new: th.distribution
     if isinstance(old, list) or isinstance(new, list):
         assert isinstance(old, list) and isinstance(new, list), "both or neither MultiCategorical"
         return th.stack([th.distributions.kl_divergence(o, n) for o, n in zip(old, new, strict=True)], dim=1).sum(dim=1)
-    kl = th.distributions.kl_divergence(old, new)
-    # Categorical gives (n_states,), Normal and Bernoulli (n_states, action_dim)
-    return kl.flatten(start_dim=1).sum(dim=1) if kl.dim() > 1 else kl
+    return summed_per_state(th.distributions.kl_divergence(old, new))
+
+
+def summed_per_state(values: th.Tensor) -> th.Tensor:
+    """:return: a torch distribution's per-state values summed over action dimensions (Categorical gives ``(n,)``,
+    Normal and Bernoulli ``(n, action_dim)``)"""
+    return values.flatten(start_dim=1).sum(dim=1) if values.dim() > 1 else values

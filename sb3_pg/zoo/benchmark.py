@@ -181,8 +181,8 @@ def run_one(out: Path, spec: Spec, seed: int, n_timesteps: int | None, checkpoin
         return {}
     if spec.algo not in PEER_ALGOS and finished_run(folder) is None:
         # Trained to its budget and saved: finished.json says so (an interrupted run exits non-zero, and has none)
-        print(f"FAILED {spec.label} seed {seed}: it ended without finishing its budget (no {FINISHED}): see "
-              f"{folder / 'stdout.txt'}", flush=True)
+        print(f"FAILED {spec.label} seed {seed}: it ended without finishing its budget (no {FINISHED}): "
+              f"{failure_report(folder / 'stdout.txt')}", flush=True)
         return {}
     rows = read_progress(progress_path(folder))
     timesteps = int(series(rows, "time/total_timesteps")[-1])

@@ -124,13 +124,7 @@ def _data_rows(path: Path) -> tuple[list[str], list[list[str]]]:
 
 
 def _replace_atomically(path: Path, text: str) -> None:
-    temporary = path.with_name(f".{path.name}.tmp")
-    with open(temporary, "w") as f:
-        f.write(text)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(temporary, path)
-    sync_folder(path.parent)
+    save_atomically(path, lambda temporary: temporary.write_text(text))
 
 
 def sync_folder(folder: Path) -> None:
@@ -153,7 +147,7 @@ def sync_tree(folder: Path) -> None:
     sync_folder(folder)
 
 
-def save_atomically(path: Path, write: Callable[[Path], None]) -> None:
+def save_atomically(path: Path, write: Callable[[Path], object]) -> None:
     """``write(temporary)`` beside ``path``, synced, then moved onto ``path``: a kill mid-write leaves no half file at ``path``"""
     temporary = path.with_name(f".{path.name}.tmp")
     write(temporary)

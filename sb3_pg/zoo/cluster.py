@@ -74,14 +74,18 @@ def pack_running(folder: Path, tries: int = 50) -> bytes | None:
     """
     for _ in range(tries):
         try:
-            data = pack(folder)
+            data: bytes | None = pack(folder)
         except (OSError, tarfile.TarError):  # a file removed, or changed in size, while packing
-            threading.Event().wait(0.1)
-            continue
-        if _checkpoint_whole(data):
+            data = None
+        if data is not None and _checkpoint_whole(data):
             return data
         threading.Event().wait(0.1)
     return None
+
+
+def store_key(spec_label: str, seed: int) -> str:
+    """:return: the name of a run's archive in the :class:`CheckpointStore`"""
+    return f"{spec_label}|{seed}"
 
 
 def unpack(data: bytes, folder: Path) -> None:
@@ -189,7 +193,7 @@ def train_on_node(spec_text: str, seed: int, n_timesteps: int | None, checkpoint
     from sb3_pg.zoo.benchmark import parse_spec, run_folder, run_one
 
     spec = parse_spec(spec_text)
-    key = f"{spec_text}|{seed}"
+    key = store_key(spec_text, seed)
     with tempfile.TemporaryDirectory(prefix="sb3pg-run-") as work:
         out = Path(work)
         folder = run_folder(out, spec, seed)
@@ -247,16 +251,16 @@ def _run_grid(ray: Any, address: str, out: Path, jobs: list[tuple[Any, int]], n_
         if not (folder / "result.json").exists():
             todo.append((spec, seed, folder))
     # The checkpoints the driver holds, for the runs that have one
-    held = {f"{spec.label}|{seed}": pack(folder) for spec, seed, folder in todo
+    held = {store_key(spec.label, seed): pack(folder) for spec, seed, folder in todo
             if checkpoint_freq > 0 and any(folder.glob(f"zoo/*/*/{POINTER}"))}
     store = None
     if checkpoint_freq > 0:
         # On the head node, which outlives the others
         store = ray.remote(num_cpus=0, resources={"node:__internal_head__": 0.001})(CheckpointStore).remote(held)
-    folders = {f"{spec.label}|{seed}": folder for spec, seed, folder in todo}
+    folders = {store_key(spec.label, seed): folder for spec, seed, folder in todo}
     pending = {task.options(num_cpus=cpus_per_run).remote(spec.label, seed, n_timesteps, checkpoint_freq, store): (spec, seed)
                for spec, seed, _ in todo}
-    finished, failed = [], []
+    finished, n_failed = [], 0
     while pending:
         done, _ = ray.wait(list(pending), num_returns=1, timeout=POLL_SECONDS)
         if store is not None:
@@ -269,13 +273,13 @@ def _run_grid(ray: Any, address: str, out: Path, jobs: list[tuple[Any, int]], n_
             try:
                 answer = ray.get(ref)
             except Exception as error:  # the task raised (or Ray gave up on it): this run only
-                failed.append((spec, seed))
+                n_failed += 1
                 print(f"FAILED {spec.label} seed {seed}: its task raised; its traceback, from the node:\n{error}\nretry it with: "
                       f"{retry_command(address, out, spec.label, seed, n_timesteps, checkpoint_freq)}", flush=True)
                 continue
             finally:
                 if store is not None:
-                    store.forget.remote(f"{spec.label}|{seed}")
+                    store.forget.remote(store_key(spec.label, seed))
             for message in answer.get("sender_errors", []):
                 print(f"warning: {spec.label} seed {seed}: sending a checkpoint failed once (the next was tried):\n{message}",
                       file=sys.stderr, flush=True)
@@ -289,6 +293,6 @@ def _run_grid(ray: Any, address: str, out: Path, jobs: list[tuple[Any, int]], n_
                 print(f"FAILED {spec.label} seed {seed}: {failure_report(run_folder(out, spec, seed) / 'stdout.txt')}",
                       flush=True)
     holding = ray.get(store.held.remote()) if store is not None else 0
-    print(f"ray: {len(finished)} runs finished, {len(failed)} failed; the checkpoint store holds {holding} archives",
+    print(f"ray: {len(finished)} runs finished, {n_failed} failed; the checkpoint store holds {holding} archives",
           flush=True)
     return finished

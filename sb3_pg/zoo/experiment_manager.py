@@ -131,6 +131,8 @@ class SB3PGExperimentManager(ExperimentManager):
         self.tensorboard_folder: str | None = None
         #: The signal that stopped training (SIGINT for Ctrl-C), if one did
         self.interrupted_by: int | None = None
+        #: When training started (the closing lines' time)
+        self._learn_started = time.time()
         run = resumable_run(Path(self.log_path), str(self.env_name)) if self.checkpoint_freq else None
         if run is not None and not self.optimize_hyperparameters:
             # Continue the killed run in its own folder, from its checkpoint (rl-zoo's continue-training path)
@@ -290,12 +292,11 @@ class SB3PGExperimentManager(ExperimentManager):
         """:return: what a finished run says last: what it trained, how well it does, where it is, what to run next"""
         env, run = self.env_name.gym_id, Path(self.save_path)
         folder = Path(self.log_path).parent
-        elapsed = time.time() - getattr(self, "_learn_started", time.time())
+        elapsed = time.time() - self._learn_started
         evaluated = [c for c in self._eval_callbacks() if len(c.evaluations_results)]
         if evaluated:
-            last = np.asarray(evaluated[0].evaluations_results[-1], dtype=float)
-            how_well = (f"last evaluation (step {evaluated[0].evaluations_timesteps[-1]}): mean return {last.mean():.1f} "
-                        f"+/- {last.std():.1f} over {len(last)} episodes, deterministic")
+            how_well = (f"last evaluation (step {evaluated[0].evaluations_timesteps[-1]}): "
+                        f"{last_evaluation(evaluated[0])}, deterministic")
         else:
             rewards = [info["r"] for info in model.ep_info_buffer] if model.ep_info_buffer else []
             how_well = (f"mean training return {np.mean(rewards):.1f} over its last {len(rewards)} episodes (no evaluation)"
@@ -413,11 +414,16 @@ class EvaluationLine(BaseCallback):
     def _on_step(self) -> bool:
         evaluation = self.parent
         assert isinstance(evaluation, EvalCallback)
-        returns = np.asarray(evaluation.evaluations_results[-1], dtype=float) if evaluation.evaluations_results else None
-        if returns is not None:
-            print(f"eval at step {self.num_timesteps}: mean return {returns.mean():.1f} +/- {returns.std():.1f} over "
-                  f"{len(returns)} episodes (best {evaluation.best_mean_reward:.1f})", flush=True)
+        if evaluation.evaluations_results:
+            print(f"eval at step {self.num_timesteps}: {last_evaluation(evaluation)} (best {evaluation.best_mean_reward:.1f})",
+                  flush=True)
         return True
+
+
+def last_evaluation(evaluation: EvalCallback) -> str:
+    """:return: ``evaluation``'s last result: ``mean return M +/- S over N episodes``"""
+    returns = np.asarray(evaluation.evaluations_results[-1], dtype=float)
+    return f"mean return {returns.mean():.1f} +/- {returns.std():.1f} over {len(returns)} episodes"
 
 
 class PurgingTensorBoardOutputFormat(TensorBoardOutputFormat):

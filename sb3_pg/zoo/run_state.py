@@ -100,8 +100,6 @@ def restore_eval_callback(callback: EvalCallback, state: dict[str, Any]) -> None
 def _plain(value: Any) -> Any:
     if isinstance(value, (list, tuple)):
         return [_plain(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, (np.generic, int, float, bool)):
-        return value.item() if isinstance(value, np.generic) else value
+    if isinstance(value, (np.ndarray, np.generic)):
+        return value.tolist()  # a numpy scalar's tolist() is its Python number
     return value
