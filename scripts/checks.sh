@@ -7,4 +7,5 @@ step() { local name=$1; shift; local start=$SECONDS; echo "== $name"; "$@"; echo
 step lint ruff check sb3_pg tests scripts zoo_hyperparams docs/conf.py
 step types mypy
 # Warnings are errors: a broken relative link inside docs/ or a bad docstring fails the build
-step docs sphinx-build -W --keep-going -q -b html docs docs/_build/html
+# -E -a: every page and docstring read afresh, as on a clean clone (a cached build hides warnings)
+step docs sphinx-build -E -a -W --keep-going -q -b html docs docs/_build/html

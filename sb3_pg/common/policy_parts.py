@@ -277,6 +277,11 @@ def kl_per_state(old: th.distributions.Distribution | list, new: th.distribution
 
 
 def summed_per_state(values: th.Tensor) -> th.Tensor:
-    """:return: a torch distribution's per-state values summed over action dimensions (Categorical gives ``(n,)``,
-    Normal and Bernoulli ``(n, action_dim)``)"""
+    """Sum a torch distribution's per-state values over the action dimensions.
+
+    Categorical gives ``(n,)``, Normal and Bernoulli ``(n, action_dim)``.
+
+    :param values: per-state (and maybe per-dimension) values, such as log-probabilities
+    :return: one value a state, shape ``(n,)``
+    """
     return values.flatten(start_dim=1).sum(dim=1) if values.dim() > 1 else values
