@@ -21,7 +21,6 @@ from sb3_contrib.common.maskable.policies import (
     MaskableMultiInputActorCriticPolicy,
 )
 from sb3_contrib.common.maskable.utils import get_action_masks, is_masking_supported
-from sb3_contrib.ppo_mask import MaskablePPO
 from stable_baselines3.common.buffers import RolloutBuffer
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.policies import BasePolicy
@@ -35,6 +34,7 @@ from sb3_pg.common.masking import (
     MaskedObservations,
     fill_masked_values_and_log_probs,
     mask_size,
+    maskable_ppo_rollout,
     masked_action_sampler,
     masked_observations,
 )
@@ -118,8 +118,7 @@ class MaskableMixin(PolicyGradientBase):
     def _sb3_collect_rollouts(self, env: VecEnv, callback: BaseCallback, rollout_buffer: RolloutBuffer,
                               n_rollout_steps: int) -> bool:
         # batched_rollout=False: sb3-contrib's own per-step rollout with masks (MaskablePPO's), not a copy of it
-        return MaskablePPO.collect_rollouts(self, env, callback, rollout_buffer, n_rollout_steps,  # type: ignore[arg-type]
-                                            use_masking=self.use_masking)
+        return maskable_ppo_rollout(self, env, callback, rollout_buffer, n_rollout_steps, self.use_masking)
 
     def _policy_batch(self, data: RolloutBufferSamples) -> tuple[PolicyBatch, dict[str, Any]]:
         # The policy step's observations carry their masks; the critic fit reads ``data`` as it is

@@ -115,7 +115,7 @@ class NPG(PolicyGradientBase):
     :param overlap_critic_fit: Fit the critic to batch ``k`` in a worker process while batch
         ``k + 1`` is collected (the batched rollout needs the critic only after its last step):
         the same numbers as fitting first. Off by default: it pays only where a core is free for
-        the worker (on this project's 2-vCPU machine it was slower in most measurements).
+        the worker (docs/benchmarks.md measures it).
         Asked for, it stays off, with a warning, where it would not give the same numbers (``batched_rollout=False``,
         a policy with dropout or batch norm) or its forked worker cannot run (more than one torch
         thread, no ``fork``, a daemonic process). During a rollout the model's critic is the one the

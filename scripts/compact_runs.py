@@ -1,6 +1,6 @@
 """
 Turn the finished runs' working folders of benchmark folders into their compact records
-(:mod:`sb3_pg.zoo.run_records`), check that nothing a summary or a plot reads is lost, and
+(:mod:`sb3_pg.experiments.records`), check that nothing a summary or a plot reads is lost, and
 remove the working folders::
 
     python scripts/compact_runs.py docs/benchmarks            # every benchmark folder below
@@ -21,9 +21,9 @@ from pathlib import Path
 
 import numpy as np
 
-from sb3_pg.zoo import run_records
-from sb3_pg.zoo.benchmark import run_from_folder
-from sb3_pg.zoo.benchmark_plots import plot
+from sb3_pg.experiments import records as run_records
+from sb3_pg.experiments.plots import plot
+from sb3_pg.experiments.summaries import run_from_folder
 
 
 def finished_runs(bench: Path, skip: set[str]) -> list[Path]:

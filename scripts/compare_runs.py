@@ -1,7 +1,7 @@
 """
 Two configurations from (possibly) different benchmark folders, compared as ``--compare`` does
 within one: each one's IQM with its 95% CI, P(first > second) with its CI and the verdict
-(:mod:`sb3_pg.zoo.statistics`), on the final AverageReturn (and the evaluation, where both have
+(:mod:`sb3_pg.experiments.statistics`), on the final AverageReturn (and the evaluation, where both have
 one)::
 
     python scripts/compare_runs.py docs/benchmarks/fig3.2_cartpole fig3.2-npg-cartpole+gae_lambda=0.96 \\
@@ -14,8 +14,9 @@ import argparse
 import math
 from pathlib import Path
 
-from sb3_pg.zoo.benchmark import collect_all, series
-from sb3_pg.zoo.statistics import comparison, format_interval, iqm_text
+from sb3_pg.experiments.progress import series
+from sb3_pg.experiments.statistics import comparison, format_interval, iqm_text
+from sb3_pg.experiments.summaries import collect_all
 
 
 def runs_of(out: Path, label: str) -> list[dict]:

@@ -1,6 +1,6 @@
 """
 Training FPS of our TRPO (its default MuJoCo entry, through ``sb3-pg train``) against Tianshou's
-TRPO (its example's settings, through ``sb3_pg.zoo.tianshou_peer``): the same env, budget and
+TRPO (its example's settings, through ``sb3_pg.experiments.peers.tianshou_peer``): the same env, budget and
 seed, one process each, one torch thread, run in turn (ours, Tianshou, ours, ...) in one
 command, so that both see the same machine::
 
@@ -50,7 +50,7 @@ def ours(env_id: str, steps: int, seed: int, folder: Path, algo: str = "sb3pg_tr
 
 
 def tianshou(env_id: str, steps: int, seed: int, folder: Path) -> tuple[float, int]:
-    subprocess.run([sys.executable, "-m", "sb3_pg.zoo.tianshou_peer", "--algo", "tianshou_trpo", "--env", env_id,
+    subprocess.run([sys.executable, "-m", "sb3_pg.experiments.peers.tianshou_peer", "--algo", "tianshou_trpo", "--env", env_id,
                     "-n", str(steps), "--seed", str(seed), "-f", str(folder)], check=True, capture_output=True)
     (progress,) = folder.glob("tianshou_trpo/*/progress.csv")
     return _last_fps(progress)

@@ -12,7 +12,7 @@ the speed comparison is ``scripts/fps_masked.py``'s) and the share of invalid ac
 env over the whole run. Then the targets: MaskableTRPO against MaskablePPO (within one combined
 standard error ``sqrt(se_a^2 + se_b^2)`` of its final return, or above) on each task, and against
 our unmasked TRPO on TicTacToe (P(MaskableTRPO > TRPO) with its CI and the verdict rule of
-:mod:`sb3_pg.zoo.statistics`).
+:mod:`sb3_pg.experiments.statistics`).
 """
 
 import math
@@ -20,8 +20,10 @@ from pathlib import Path
 
 import numpy as np
 
-from sb3_pg.zoo.benchmark import collect, parse_spec, series
-from sb3_pg.zoo.statistics import comparison, format_interval, iqm_text
+from sb3_pg.experiments.progress import series
+from sb3_pg.experiments.specs import parse_spec
+from sb3_pg.experiments.statistics import comparison, format_interval, iqm_text
+from sb3_pg.experiments.summaries import collect
 
 OUT = Path(__file__).resolve().parent.parent / "docs" / "benchmarks" / "masking"
 SEEDS = [0, 1, 2, 3, 4]

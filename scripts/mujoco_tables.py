@@ -6,7 +6,7 @@ records of ``docs/benchmarks/mujoco`` (read with ``sb3-pg benchmark``'s own help
 
 Prints five markdown tables: ours against sb3-contrib and the wider start against our default
 entry, on the seeds both have (final AverageReturn and evaluation: IQM with its 95% CI, the
-probability of improvement with its CI and the verdict of :mod:`sb3_pg.zoo.statistics`), the
+probability of improvement with its CI and the verdict of :mod:`sb3_pg.experiments.statistics`), the
 mean AverageReturn along the way, the update diagnostics over two stretches of training, and
 ours against Tianshou's TRPO on the nine tasks of its table (the final return by the rule, and
 the best point of our mean curve beside Tianshou's published number, its own metric).
@@ -31,8 +31,9 @@ from pathlib import Path
 
 import numpy as np
 
-from sb3_pg.zoo.benchmark import collect, parse_spec, series
-from sb3_pg.zoo.statistics import (
+from sb3_pg.experiments.progress import series
+from sb3_pg.experiments.specs import parse_spec
+from sb3_pg.experiments.statistics import (
     AGGREGATE_NAMES,
     aggregate_estimates,
     format_interval,
@@ -40,7 +41,8 @@ from sb3_pg.zoo.statistics import (
     normalized,
     performance_profiles,
 )
-from sb3_pg.zoo.statistics import comparison as comparison_of
+from sb3_pg.experiments.statistics import comparison as comparison_of
+from sb3_pg.experiments.summaries import collect
 
 OUT = Path(__file__).resolve().parent.parent / "docs" / "benchmarks" / "mujoco"
 ENVS = ["HalfCheetah-v5", "Hopper-v5", "Walker2d-v5", "Ant-v5"]
@@ -232,7 +234,7 @@ def aggregates() -> None:
     import matplotlib.pyplot as plt
     from rliable import plot_utils
 
-    from sb3_pg.zoo.benchmark_plots import save_png
+    from sb3_pg.experiments.plots import save_png
 
     low = np.array([random_scores()[env] for env in ENVS])
     high = np.array([REFERENCE[env] for env in ENVS])
@@ -311,7 +313,7 @@ SUITE_MARKERS = ("<!-- suite tables: suite() and others() of python scripts/mujo
 
 #: What the docs say before each of the two
 SUITE_LEAD = """Final AverageReturn (the last 100 training episodes at 1M steps), IQM with its 95% bootstrap CI,
-ours against each peer by the rule (`sb3_pg.zoo.statistics`: the probability of improvement and its
+ours against each peer by the rule (`sb3_pg.experiments.statistics`: the probability of improvement and its
 CI); ours with its default entries, Tianshou's TRPO with its example's, sb3-contrib's with rl-zoo's
 tuned entries:
 """

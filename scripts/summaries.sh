@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Every benchmark folder's summary.md, summary.csv, comparisons.csv and PNGs again, from the
 # committed run records alone (docs/benchmarks/*/data; no training): the statistics of
-# sb3_pg/zoo/statistics.py (rliable) and, per folder, the pairs docs/benchmarks.md compares.
+# sb3_pg/experiments/statistics.py (rliable) and, per folder, the pairs docs/benchmarks.md compares.
 # scripts/benchmarks.sh made the runs; this script is what turns them into the docs' tables.
 set -euo pipefail
 cd "$(dirname "$0")/.."

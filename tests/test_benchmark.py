@@ -6,7 +6,9 @@ import math
 import numpy as np
 import pytest
 
-from sb3_pg.zoo.benchmark import Spec, main, parse_spec, run_folder, summarize
+from sb3_pg.experiments.benchmark import main
+from sb3_pg.experiments.specs import Spec, parse_spec, run_folder
+from sb3_pg.experiments.summaries import summarize
 from sb3_pg.zoo.config import UsageError
 
 
@@ -76,7 +78,7 @@ def test_summary_numbers(tmp_path):
 
 
 def test_iqm_and_its_interval_against_a_hand_bootstrap():
-    from sb3_pg.zoo.statistics import interval_estimates
+    from sb3_pg.experiments.statistics import interval_estimates
 
     values = [140.8, 48.9, 108.4, 88.6, 90.9, 95.7, 59.6, 95.4, 82.7, 166.5, 104.5, 92.9]
     estimates = interval_estimates(values)
@@ -97,7 +99,7 @@ def test_iqm_and_its_interval_against_a_hand_bootstrap():
 
 
 def test_probability_of_improvement_and_the_verdict_rule():
-    from sb3_pg.zoo.statistics import probability_of_improvement, verdict
+    from sb3_pg.experiments.statistics import probability_of_improvement, verdict
 
     a, b = [5.0, 6.0, 7.0, 8.0, 9.0], [1.0, 2.0, 6.0, 3.0, 4.0]
     # The oracle: the share of pairs (x from a, y from b) with x > y, ties counted half
@@ -140,8 +142,9 @@ def test_mean_kl_is_read_where_each_library_logs_it(tmp_path):
     assert rows["theirs"]["mean_kl"] == pytest.approx(0.004)
 
 
+@pytest.mark.e2e
 def test_benchmark_runs_in_parallel_records_resumes_and_plots(tmp_path, capsys):
-    from sb3_pg.zoo.run_records import KEPT_COLUMNS, find_record, record_path
+    from sb3_pg.experiments.records import KEPT_COLUMNS, find_record, record_path
 
     args = ["--runs", "sb3pg_vpg:CartPole-v1+n_envs=1+n_steps=128", "sb3pg_npg:CartPole-v1+n_envs=1+n_steps=128",
             "--seeds", "0", "-n", "256", "--n-jobs", "2", "--out", str(tmp_path), "--per-seed"]
@@ -168,6 +171,7 @@ def test_benchmark_runs_in_parallel_records_resumes_and_plots(tmp_path, capsys):
     assert find_record(tmp_path, specs[1].folder, specs[1].env, 0) is not None
 
 
+@pytest.mark.e2e
 def test_keep_runs_keeps_the_working_folders(tmp_path):
     spec = "sb3pg_npg:CartPole-v1+n_envs=1+n_steps=128"
     main(["--runs", spec, "--seeds", "0", "-n", "256", "--out", str(tmp_path), "--keep-runs"])
@@ -177,6 +181,7 @@ def test_keep_runs_keeps_the_working_folders(tmp_path):
     assert "train/cg_iterations" in header and "train/entropy" in header and "train/explained_variance" in header
 
 
+@pytest.mark.e2e
 def test_a_record_reproduces_the_working_folders_summary_and_plots_bit_for_bit(tmp_path):
     # The same runs summarised and plotted from their working folders, then from their records alone
     args = ["--runs", "sb3pg_trpo:CartPole-v1+n_envs=1+n_steps=128", "sb3pg_vpg:CartPole-v1+n_envs=1+n_steps=128",
@@ -184,8 +189,8 @@ def test_a_record_reproduces_the_working_folders_summary_and_plots_bit_for_bit(t
             "--compare", "sb3pg_trpo:CartPole-v1+n_envs=1+n_steps=128", "sb3pg_vpg:CartPole-v1+n_envs=1+n_steps=128"]
     import shutil
 
-    from sb3_pg.zoo.benchmark import collect
-    from sb3_pg.zoo.benchmark_plots import plot
+    from sb3_pg.experiments.plots import plot
+    from sb3_pg.experiments.summaries import collect
 
     full, compact = tmp_path / "full" / "bench", tmp_path / "compact" / "bench"  # one name: the title
     main([*args, "--out", str(compact), "--keep-runs"])  # trains, records, keeps the working folders
@@ -201,6 +206,7 @@ def test_a_record_reproduces_the_working_folders_summary_and_plots_bit_for_bit(t
         assert (compact / name).read_bytes() == (full / name).read_bytes(), name
 
 
+@pytest.mark.e2e
 def test_failed_run_is_reported_and_left_out(tmp_path, capsys):
     spec = "sb3pg_trpo:CartPole-v1+target_kl=-1"
     with pytest.raises(UsageError, match="no finished runs"):
@@ -211,6 +217,7 @@ def test_failed_run_is_reported_and_left_out(tmp_path, capsys):
     assert not (run_folder(tmp_path, parse_spec(spec), 0) / "result.json").exists()
 
 
+@pytest.mark.e2e
 def test_a_budget_rounded_up_to_whole_batches_says_so(tmp_path, capsys):
     main(["--runs", "sb3pg_vpg:CartPole-v1+n_envs=1+n_steps=128", "--seeds", "0", "-n", "200", "--out", str(tmp_path)])
     out = capsys.readouterr().out
@@ -224,7 +231,7 @@ def test_spec_folder_is_a_safe_name():
 def test_speed_pair_starts_from_the_same_weights_and_times_every_phase():
     import torch as th
 
-    from sb3_pg.zoo.speed import build_pair, iteration_times
+    from sb3_pg.experiments.speed.phases import build_pair, iteration_times
 
     ours, theirs = build_pair("Pendulum-v1", 64, [8, 8])
     for mine, contrib in zip(ours.policy.state_dict().values(), theirs.policy.state_dict().values(), strict=True):
@@ -241,7 +248,7 @@ def test_speed_at_an_entry_translates_it_for_sb3_contrib_and_times_every_phase()
     import torch as th
 
     from sb3_pg import TRPO
-    from sb3_pg.zoo.speed_entry import contrib_arguments, contrib_defaults, entry_times
+    from sb3_pg.experiments.speed.entries import contrib_arguments, contrib_defaults, entry_times
 
     model = TRPO("MlpPolicy", "Pendulum-v1", target_kl=0.02, cg_damping=0.3, value_fitter="adam", value_target="lambda_return",
                  n_steps=64, batch_size=32, n_critic_updates=3)
@@ -265,7 +272,7 @@ def test_speed_at_an_entry_translates_it_for_sb3_contrib_and_times_every_phase()
 
 
 def test_speed_times_episode_batches_per_env_step():
-    from sb3_pg.zoo.speed import episode_times
+    from sb3_pg.experiments.speed.phases import episode_times
 
     times = episode_times("CartPole-v1", 4, 5, 1)
     assert times["ours"] > 0 and times["sb3"] > 0
@@ -274,7 +281,7 @@ def test_speed_times_episode_batches_per_env_step():
 
 
 def test_series_aligns_train_values_with_their_iteration():
-    from sb3_pg.zoo.benchmark import series
+    from sb3_pg.experiments.progress import series
 
     nan = float("nan")
     # Rows as SB3 writes them for 3 iterations plus sb3-pg's final dump of the last update
@@ -290,7 +297,7 @@ def test_series_aligns_train_values_with_their_iteration():
 
 
 def test_algos_times_envs_with_a_config_folder(tmp_path, monkeypatch):
-    import sb3_pg.zoo.benchmark as benchmark
+    import sb3_pg.experiments.benchmark as benchmark
 
     (tmp_path / "conf").mkdir()
     (tmp_path / "conf" / "trpo.yml").write_text("CartPole-v1:\n  n_timesteps: 100\n  policy: MlpPolicy\n")
@@ -336,13 +343,14 @@ RESCALED = "+env_wrapper={'gymnasium.wrappers.RescaleAction': {'min_action': -1.
 @pytest.mark.parametrize("spec", ["sb3pg_trpo:CartPole-v1+n_envs=1+n_steps=64",
                                   "trpo:Pendulum-v1+n_envs=1+n_steps=64+normalize=True",
                                   "sb3pg_trpo:Pendulum-v1+n_envs=1+n_steps=64" + RESCALED])
+@pytest.mark.e2e
 def test_evaluation_of_the_final_policy(tmp_path, spec):
     import pickle
 
     from rl_zoo3.utils import ALGOS
 
+    from sb3_pg.experiments.records import find_record, record_path
     from sb3_pg.zoo import register
-    from sb3_pg.zoo.run_records import find_record, record_path
 
     main(["--runs", spec, "--seeds", "3", "-n", "128", "--out", str(tmp_path), "--eval-episodes", "3", "--keep-runs"])
     parsed = parse_spec(spec)
@@ -372,7 +380,7 @@ def test_plot_keeps_each_configurations_colour_in_every_panel(tmp_path, monkeypa
     """A configuration without a diagnostic (sb3-contrib logs no entropy) must not shift the others' colours."""
     from matplotlib.colors import to_hex
 
-    from sb3_pg.zoo import benchmark_plots
+    from sb3_pg.experiments import plots as benchmark_plots
 
     without_kl = _run("a", "CartPole-v1", 0, [10, 20, 30])
     with_kl = _run("b", "CartPole-v1", 0, [15, 25, 35])
@@ -411,7 +419,7 @@ def test_a_committed_folder_is_remade_bit_for_bit_from_its_records(tmp_path):
 
 
 def test_normalised_aggregates_and_profiles_against_hand_counts():
-    from sb3_pg.zoo.statistics import aggregate_estimates, normalized, performance_profiles
+    from sb3_pg.experiments.statistics import aggregate_estimates, normalized, performance_profiles
 
     # Two configurations, 4 runs x 2 tasks, normalised by (random, reference) per task
     raw = {"a": np.array([[10.0, 200.0], [20.0, 400.0], [30.0, 600.0], [40.0, 800.0]]),

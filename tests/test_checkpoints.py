@@ -47,6 +47,7 @@ def _iterations(rows: list[dict]) -> list[tuple[int, int]]:
     return [(int(r["time/iterations"]), int(float(r["time/total_timesteps"]))) for r in rows if r["time/iterations"]]
 
 
+@pytest.mark.e2e
 def test_a_run_killed_mid_way_resumes_from_its_checkpoint(tmp_path):
     out = tmp_path / "bench"
     # Killed with SIGKILL, with its training process, once a checkpoint past 8k steps exists: the

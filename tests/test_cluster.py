@@ -12,7 +12,7 @@ from tests.helpers import wait_until
 from tests.ray_cluster import RayCluster, _processes, descendants
 
 pytest.importorskip("ray")
-pytestmark = pytest.mark.cluster
+pytestmark = [pytest.mark.cluster, pytest.mark.e2e]
 
 RUNS = ["sb3pg_trpo:CartPole-v1+n_envs=1+n_steps=512", "sb3pg_vpg:CartPole-v1+n_envs=1+n_steps=512"]
 SEEDS = ["0", "1"]
@@ -72,8 +72,8 @@ def test_a_grid_on_two_nodes_equals_the_local_grid(cluster, local, tmp_path):
     assert _final_returns(out) == _final_returns(local)
     # The driver's --out holds each run folder whole (no shared file system), and each run's record
     assert all((out / "runs").rglob("CartPole-v1.zip"))
-    from sb3_pg.zoo.benchmark import parse_spec
-    from sb3_pg.zoo.run_records import find_record
+    from sb3_pg.experiments.records import find_record
+    from sb3_pg.experiments.specs import parse_spec
 
     for label, seed in results:
         spec = parse_spec(label)
@@ -174,9 +174,10 @@ def driver_here(cluster, monkeypatch):
 
 
 def test_a_task_that_raises_costs_only_its_own_run(cluster, driver_here, tmp_path, capsys):
-    from sb3_pg.zoo.benchmark import Spec, complete_run, parse_spec
-    from sb3_pg.zoo.cluster import run_on_ray
-    from sb3_pg.zoo.run_records import find_record
+    from sb3_pg.experiments.cluster import run_on_ray
+    from sb3_pg.experiments.records import find_record
+    from sb3_pg.experiments.runner import complete_run
+    from sb3_pg.experiments.specs import Spec, parse_spec
 
     good = parse_spec(RUNS[1])
     # A spec its task cannot parse: train_on_node raises (a UsageError), on the node
@@ -201,8 +202,8 @@ def test_the_checkpoint_sender_survives_files_changing_under_it(cluster, driver_
     import tarfile
     import threading
 
+    from sb3_pg.experiments.cluster import CheckpointSender, CheckpointStore
     from sb3_pg.zoo.checkpoints import POINTER
-    from sb3_pg.zoo.cluster import CheckpointSender, CheckpointStore
 
     ray = driver_here
     ray.init(address=cluster.address, log_to_driver=False)

@@ -16,6 +16,7 @@ def average_return(model):
     return float(np.mean([ep["r"] for ep in model.ep_info_buffer]))
 
 
+@pytest.mark.e2e
 def test_vanilla_adam_improves_cartpole_clearly():
     # Fig. 2.6 settings, 30 of its 100 iterations; a random policy averages about 22
     env = make_vec_env("CartPole-v0", n_envs=8, seed=0)
@@ -25,6 +26,7 @@ def test_vanilla_adam_improves_cartpole_clearly():
     assert average_return(model) > 150
 
 
+@pytest.mark.e2e
 def test_trpo_improves_cartpole_clearly():
     # Table 4.2 settings, 60 of its 100 iterations
     env = make_vec_env("CartPole-v0", n_envs=8, seed=0)

@@ -6,9 +6,9 @@ import pytest
 from gymnasium import spaces
 
 from sb3_pg import TRPO, MaskableTRPO
-from sb3_pg.common.callbacks import InvalidActionShare
+from sb3_pg.envs.invalid_actions import InvalidActionCounter, InvalidActionShare, action_is_valid
+from sb3_pg.envs.masked import MASKED_TASKS, KnapsackEnv, TicTacToeEnv
 from sb3_pg.zoo import register
-from sb3_pg.zoo.masked_envs import MASKED_TASKS, InvalidActionCounter, KnapsackEnv, TicTacToeEnv, action_is_valid
 from tests.helpers import recording_logger
 
 

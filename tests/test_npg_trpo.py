@@ -128,7 +128,7 @@ def test_translated_settings_give_sb3_contribs_update():
 
     from sb3_contrib import TRPO as ContribTRPO
 
-    from sb3_pg.zoo.speed import build_pair
+    from sb3_pg.experiments.speed.phases import build_pair
 
     ours, theirs = build_pair("LunarLanderContinuous-v3", 256, [16])
     assert ours.target_kl == pytest.approx(0.02) and ours.cg_damping == pytest.approx(0.2)

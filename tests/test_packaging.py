@@ -12,7 +12,7 @@ ROOT = Path(__file__).resolve().parent.parent
 def _missing_zoo_extra_code() -> str:
     # In a venv without the zoo extra the modules are really absent; elsewhere the command runs
     # with them made unimportable (None in sys.modules: import raises ImportError)
-    return "import sys; sys.modules['rl_zoo3'] = sys.modules['yaml'] = None; from sb3_pg.zoo.cli import main; main()"
+    return "import sys; sys.modules['rl_zoo3'] = sys.modules['yaml'] = None; from sb3_pg.cli import main; main()"
 
 
 @pytest.mark.parametrize("command", [["experiments"], ["train", "--algo", "sb3pg_trpo"], []])
@@ -36,7 +36,7 @@ def test_lowest_versions_are_the_lower_bounds():
 
 def test_benchmark_ray_without_ray_names_the_extra(tmp_path):
     pytest.importorskip("rl_zoo3")  # the command's own extra first (the lowest-versions step has none)
-    code = ("import sys; sys.modules['ray'] = None; from sb3_pg.zoo.cli import main; "
+    code = ("import sys; sys.modules['ray'] = None; from sb3_pg.cli import main; "
             f"main(['benchmark', '--ray', 'auto', '--runs', 'sb3pg_trpo:CartPole-v1', '--out', {str(tmp_path)!r}])")
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert result.returncode == 2
@@ -44,25 +44,16 @@ def test_benchmark_ray_without_ray_names_the_extra(tmp_path):
                              'checkout)\n')
 
 
-def test_the_sdist_and_the_wheel_carry_no_benchmark_data(tmp_path):
+@pytest.mark.e2e
+def test_the_sdist_and_the_wheel_carry_no_benchmark_data(built_package):
     # docs/benchmarks/ (the run records, summaries and PNGs) stays in the repository
-    import importlib.metadata
-
-    try:  # the distribution, not an import: setuptools' build/ folder at the root imports as "build"
-        importlib.metadata.version("build")
-    except importlib.metadata.PackageNotFoundError:
-        pytest.skip("needs the build package (the tests extra)")
     import tarfile
     import zipfile
 
-    built = subprocess.run([sys.executable, "-m", "build", "--sdist", "--wheel", "--outdir", str(tmp_path), str(ROOT)],
-                           capture_output=True, text=True, timeout=600)
-    assert built.returncode == 0, built.stdout[-2000:] + built.stderr[-2000:]
-    (sdist,) = tmp_path.glob("*.tar.gz")
-    (wheel,) = tmp_path.glob("*.whl")
+    sdist, wheel = built_package
     with tarfile.open(sdist) as archive:
         sdist_names = archive.getnames()
     wheel_names = zipfile.ZipFile(wheel).namelist()
     for names in (sdist_names, wheel_names):
         assert not [n for n in names if "docs/" in n or n.endswith((".runs.gz", ".png", ".csv"))]
-    assert "sb3_pg/zoo/run_records.py" in wheel_names and "sb3_pg/zoo_hyperparams/sb3pg_trpo.yml" in wheel_names
+    assert "sb3_pg/experiments/records.py" in wheel_names and "sb3_pg/zoo_hyperparams/sb3pg_trpo.yml" in wheel_names

@@ -1,4 +1,4 @@
-"""Tianshou's TRPO, NPG and REINFORCE as benchmark peers (sb3_pg.zoo.tianshou_peer)."""
+"""Tianshou's TRPO, NPG and REINFORCE as benchmark peers (sb3_pg.experiments.peers.tianshou_peer)."""
 
 import math
 import warnings
@@ -6,7 +6,9 @@ import warnings
 import numpy as np
 import pytest
 
-from sb3_pg.zoo.benchmark import main, parse_spec, read_progress, run_folder, series
+from sb3_pg.experiments.benchmark import main
+from sb3_pg.experiments.progress import read_progress, series
+from sb3_pg.experiments.specs import parse_spec, run_folder
 from sb3_pg.zoo.config import UsageError
 
 pytest.importorskip("tianshou")
@@ -22,7 +24,7 @@ def test_a_peer_spec_takes_no_config_or_overrides():
 def test_the_examples_settings_are_built():
     import torch
 
-    from sb3_pg.zoo.tianshou_peer import build
+    from sb3_pg.experiments.peers.tianshou_peer import build
 
     trpo = build("tianshou_trpo", "Hopper-v5", 1_000_000)
     assert (trpo.max_kl, trpo.backtrack_coeff, trpo.max_backtracks, trpo.optim_critic_iters) == (0.01, 0.8, 10, 20)
@@ -46,6 +48,7 @@ def test_the_examples_settings_are_built():
                                np.array([[0.4] * 17, [-0.2] * 17]), rtol=1e-6)
 
 
+@pytest.mark.e2e
 def test_a_peer_run_writes_our_progress_columns_and_is_evaluated(tmp_path):
     spec_text = "tianshou_trpo:Pendulum-v1"
     args = ["--runs", spec_text, "--seeds", "0", "-n", "4096", "--eval-episodes", "2", "--out", str(tmp_path), "--keep-runs"]
@@ -58,7 +61,7 @@ def test_a_peer_run_writes_our_progress_columns_and_is_evaluated(tmp_path):
     returns = series(progress, "rollout/ep_rew_mean")
     # Pendulum's episodes are 200 steps: none of the 16 envs ends one in the first three collects (64 steps each)
     assert np.isnan(returns[:3]).all() and -2000 < returns[3] < 0
-    from sb3_pg.zoo.run_records import find_record
+    from sb3_pg.experiments.records import find_record
 
     record = find_record(tmp_path, spec.folder, spec.env, 0)
     assert record["result"]["timesteps"] == 4096 and len(record["evaluation"]["returns"]) == 2
@@ -70,6 +73,7 @@ def test_a_peer_run_writes_our_progress_columns_and_is_evaluated(tmp_path):
     assert not math.isnan(find_record(again, spec.folder, spec.env, 0)["evaluation"]["mean_return"])
 
 
+@pytest.mark.e2e
 @pytest.mark.parametrize("algo", ["tianshou_npg", "tianshou_reinforce"])  # actions clipped, squashed by tanh
 def test_the_deterministic_evaluation_equals_tianshous_own_test_collector(tmp_path, algo):
     import gymnasium as gym
@@ -77,7 +81,7 @@ def test_the_deterministic_evaluation_equals_tianshous_own_test_collector(tmp_pa
     from tianshou.data import Collector, CollectStats
     from tianshou.env import DummyVectorEnv, VectorEnvNormObs
 
-    from sb3_pg.zoo.tianshou_peer import build, evaluate, train
+    from sb3_pg.experiments.peers.tianshou_peer import build, evaluate, train
 
     folder = train(algo, "Pendulum-v1", 3, tmp_path, 2048)
     ours, lengths = evaluate(folder, 1, 123)
@@ -115,7 +119,7 @@ def test_one_update_from_the_same_weights_on_the_same_batch_is_tianshous(peer):
     from tianshou.data import Batch
 
     from sb3_pg import NPG, TRPO
-    from sb3_pg.zoo.tianshou_peer import build
+    from sb3_pg.experiments.peers.tianshou_peer import build
     from tests.helpers import collect_one_rollout
 
     common = dict(n_steps=64, gamma=0.99, gae_lambda=0.95, normalize_advantage=True, cg_damping=0.1, cg_max_steps=10,

@@ -68,6 +68,7 @@ def test_every_policy_trains_keeps_its_parameters_and_moves_its_trunk(algo, poli
     }
 
 
+@pytest.mark.e2e
 @pytest.mark.parametrize("algo", [NPG, TRPO])
 def test_cnn_policy_learns_what_the_image_shows(algo):
     # Chance is 4 per 8-step episode; a policy that reads the square's side gets 8

@@ -168,8 +168,8 @@ BENCH_SPEC = "sb3pg_vpg:CartPole-v1+n_envs=2+n_steps=512"
 
 
 def test_ctrl_c_of_a_benchmark_records_nothing_and_the_same_command_trains_the_full_budget(tmp_path):
-    from sb3_pg.zoo.benchmark import parse_spec, run_folder
-    from sb3_pg.zoo.run_records import find_record
+    from sb3_pg.experiments.records import find_record
+    from sb3_pg.experiments.specs import parse_spec, run_folder
 
     command = _sb3_pg("benchmark", "--runs", BENCH_SPEC, "--seeds", "0", "-n", str(BUDGET), "--checkpoint-freq", str(FREQ),
                       "--out", "bench")

@@ -161,11 +161,12 @@ def test_n_processes_outside_one_to_the_number_of_envs_is_refused(n_processes):
 
 def _main():
     pytest.importorskip("rl_zoo3", reason="the sb3-pg command needs the zoo extra")  # (the lowest-versions CI step)
-    from sb3_pg.zoo.cli import main
+    from sb3_pg.cli import main
 
     return main
 
 
+@pytest.mark.e2e
 def test_sb3_pg_train_with_env_processes_trains_in_a_split_vec_env(tmp_path, monkeypatch):
     main = _main()
     from sb3_pg.zoo.experiment_manager import SB3PGExperimentManager

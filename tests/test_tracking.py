@@ -11,6 +11,7 @@ import pytest
 from tests.test_conventions import documented_train_names
 
 pytest.importorskip("wandb")
+pytestmark = pytest.mark.e2e  # a subprocess training run
 
 
 def wandb_records(path: Path):

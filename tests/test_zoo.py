@@ -14,10 +14,10 @@ import yaml
 from rl_zoo3.utils import ALGOS
 
 from sb3_pg import NPG, TRPO, VanillaPG
+from sb3_pg.cli import main
+from sb3_pg.envs.masked import MASKED_TASKS
 from sb3_pg.zoo import CONTRIB_ALGOS, MASKABLE_ALGOS, ZOO_ALGOS, register
-from sb3_pg.zoo.cli import main
 from sb3_pg.zoo.config import EXPERIMENTS, hyperparams_dir
-from sb3_pg.zoo.masked_envs import MASKED_TASKS
 from sb3_pg.zoo.samplers import convert_params, sample_npg_params, sample_trpo_params, sample_vpg_params
 
 REPO = Path(__file__).resolve().parent.parent
@@ -29,6 +29,7 @@ def sb3_pg(*args: str, cwd: Path) -> subprocess.CompletedProcess:
                           timeout=300)
 
 
+@pytest.mark.e2e
 @pytest.mark.parametrize("algo", [algo for algo in ZOO_ALGOS if algo not in MASKABLE_ALGOS])
 def test_train_then_enjoy_through_the_command(tmp_path, algo):
     trained = sb3_pg("train", "--algo", algo, "--env", "CartPole-v1", "-n", "512", "--seed", "3", "-f", "logs",
@@ -50,6 +51,7 @@ def test_train_then_enjoy_through_the_command(tmp_path, algo):
     assert "Mean reward" in played.stdout
 
 
+@pytest.mark.e2e
 @pytest.mark.parametrize("algo", MASKABLE_ALGOS)
 def test_maskable_train_evaluate_and_enjoy_send_no_invalid_action(tmp_path, algo):
     # MaskRecording-v0 raises on an invalid action: in training, in rl-zoo's evaluation and in enjoy
@@ -69,6 +71,7 @@ def test_maskable_train_evaluate_and_enjoy_send_no_invalid_action(tmp_path, algo
     assert "invalid action" not in played.stderr
 
 
+@pytest.mark.e2e
 def test_tuning_a_maskable_algorithm_evaluates_its_trials_with_masks(tmp_path):
     # An invalid action in a trial's evaluation raises in MaskRecording-v0; rl-zoo would prune that trial
     env = {**ENV, "PYTHONPATH": str(REPO)}
@@ -84,11 +87,13 @@ def test_tuning_a_maskable_algorithm_evaluates_its_trials_with_masks(tmp_path):
     assert [trial.state for trial in study.trials] == [optuna.trial.TrialState.COMPLETE], tuned.stdout[-2000:]
 
 
+@pytest.mark.e2e
 def test_record_video_of_a_maskable_agent_is_refused_with_what_to_run(tmp_path):
     done = sb3_pg("record_video", "--algo", "sb3pg_trpo_mask", "--env", "TicTacToe-v0", cwd=tmp_path)
     assert done.returncode == 2 and "sb3-pg enjoy --algo sb3pg_trpo_mask" in done.stderr
 
 
+@pytest.mark.e2e
 def test_default_command_trains_where_enjoy_finds_it(tmp_path):
     # The README's main job with a shorter budget: thesis Table 4.2, TRPO on CartPole-v0
     trained = sb3_pg("-n", "4000", "-f", "logs", "--eval-freq", "-1", cwd=tmp_path)
@@ -117,6 +122,7 @@ def optuna_storage(request, tmp_path):
         yield url, url
 
 
+@pytest.mark.e2e
 def test_two_workers_share_one_optuna_storage(tmp_path, optuna_storage):
     storage, storage_object = optuna_storage
     args = ["train", "--algo", "sb3pg_trpo", "--env", "CartPole-v1", "-f", "logs", "-optimize", "--storage", str(storage),
@@ -169,9 +175,12 @@ def yaml_entries():
     files.update({f"{algo}.yml": algo for algo in [*ZOO_ALGOS, *CONTRIB_ALGOS]})
     files.update({"benchmark/sb3pg_trpo.yml": "sb3pg_trpo", "benchmark/trpo.yml": "trpo"})
     for config, algo in sorted(files.items()):
-        for env_id, hyperparams in yaml.safe_load((hyperparams_dir() / config).read_text()).items():
-            if env_id != "default":
-                entries.append(pytest.param(algo, config, env_id, hyperparams, id=f"{config}:{env_id}"))
+        envs = [(env_id, hyperparams) for env_id, hyperparams in yaml.safe_load((hyperparams_dir() / config).read_text()).items()
+                if env_id != "default"]
+        # The first env of each file in the fast suite, every other one end to end
+        for position, (env_id, hyperparams) in enumerate(envs):
+            marks = [pytest.mark.e2e] if position > 0 else []
+            entries.append(pytest.param(algo, config, env_id, hyperparams, id=f"{config}:{env_id}", marks=marks))
     return entries
 
 
@@ -318,6 +327,7 @@ def test_no_task_of_tianshous_mujoco_table_falls_to_the_default_entry(algo):
         assert ours[env_id]["normalize"] is True and ours[env_id]["n_envs"] > 1, env_id
 
 
+@pytest.mark.e2e
 def test_an_env_without_an_entry_says_so_in_one_line(tmp_path):
     config = tmp_path / "only_default.yml"
     config.write_text("default:\n  n_timesteps: 64\n  policy: 'MlpPolicy'\n")
@@ -396,6 +406,7 @@ def test_a_bug_in_a_run_keeps_its_traceback_and_removes_the_run_folder(tmp_path,
     assert list((tmp_path / "logs").iterdir()) == []
 
 
+@pytest.mark.e2e
 def test_no_traceback_from_the_real_command(tmp_path):
     result = sb3_pg("train", "--algo", "sb3pg_trpo", "--env", "CartPole-v9", cwd=tmp_path)
     assert result.returncode == 2
@@ -412,15 +423,13 @@ def test_contrib_trpo_keeps_its_rl_zoo_name(tmp_path, monkeypatch):
     assert type(ContribTRPO.load(tmp_path / "logs" / "trpo" / "CartPole-v1_1" / "CartPole-v1.zip")) is ContribTRPO
 
 
-def test_wheel_ships_the_yamls_and_one_version(tmp_path):
-    built = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(tmp_path), str(REPO)],
-                           capture_output=True, text=True, timeout=300)
-    assert built.returncode == 0, built.stderr[-2000:]
-    (wheel,) = tmp_path.glob("sb3_pg-*.whl")
+@pytest.mark.e2e
+def test_wheel_ships_the_yamls_and_one_version(built_package):
+    _, wheel = built_package
     names = set(zipfile.ZipFile(wheel).namelist())
     shipped = {f"sb3_pg/zoo_hyperparams/{path.relative_to(hyperparams_dir())}" for path in hyperparams_dir().rglob("*.yml")}
     assert shipped and shipped <= names
-    assert "sb3_pg/zoo/cli.py" in names
+    assert {"sb3_pg/cli.py", "sb3_pg/zoo/cli.py", "sb3_pg/experiments/benchmark.py", "sb3_pg/envs/masked.py"} <= names
     # The version is written once, in sb3_pg/version.txt, and the wheel, the package and its metadata agree
     import sb3_pg
 
@@ -429,6 +438,7 @@ def test_wheel_ships_the_yamls_and_one_version(tmp_path):
     assert sb3_pg.__version__ == version
 
 
+@pytest.mark.e2e
 def test_tensorboard_subproc_envs_and_progress_bar_flags(tmp_path):
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 

@@ -251,7 +251,7 @@ Swimmer-v5:
 InvalidActionDiscrete-v0: &masked-task
   n_timesteps: !!float 1e5
   policy: 'MlpPolicy'
-  callback: sb3_pg.common.callbacks.InvalidActionShare
+  callback: sb3_pg.envs.invalid_actions.InvalidActionShare
 InvalidActionMultiDiscrete-v0: *masked-task
 TicTacToe-v0: *masked-task
 Knapsack-v0: *masked-task

@@ -19,6 +19,7 @@ from stable_baselines3.common.type_aliases import PyTorchObs
 from stable_baselines3.common.utils import obs_as_tensor
 from stable_baselines3.common.vec_env import VecEnv
 
+from sb3_pg.common.buffers import PGDictRolloutBuffer, PGRolloutBuffer, ValueTargetMixin
 from sb3_pg.common.episode_clock import EpisodeClock
 from sb3_pg.common.rollout import (
     ActionSampler,
@@ -319,7 +320,29 @@ class EpisodeBatchMixin(CriticAfterSteps):
 
 
 class RolloutCollection(BatchedRolloutMixin, EpisodeBatchMixin):
-    """SB3's ``collect_rollouts`` entry point, dispatching to the collector the arguments ask for."""
+    """SB3's ``collect_rollouts`` entry point, dispatching to the collector the arguments ask for, and the buffer it fills."""
+
+    value_target: str
+    critic_time_feature: bool
+
+    @staticmethod
+    def _default_rollout_buffer_class(dict_observations: bool) -> type[RolloutBuffer]:
+        """:return: the rollout buffer class where none is given"""
+        return PGDictRolloutBuffer if dict_observations else PGRolloutBuffer
+
+    def _setup_rollout_buffer(self) -> None:
+        """The rollout buffer of ``n_steps`` per env (SB3's, with our value targets); none where batches are episodes."""
+        if self.rollout_buffer_class is None:
+            self.rollout_buffer_class = self._default_rollout_buffer_class(isinstance(self.observation_space, spaces.Dict))
+        if issubclass(self.rollout_buffer_class, ValueTargetMixin):
+            self.rollout_buffer_kwargs = {**self.rollout_buffer_kwargs, "value_target": self.value_target,
+                                          "time_feature": self.critic_time_feature}
+        if self.batch_episodes is None:
+            self.rollout_buffer = self.rollout_buffer_class(
+                self.n_steps, self.observation_space, self.action_space, device=self.device,
+                gamma=self.gamma, gae_lambda=self.gae_lambda, n_envs=self.n_envs, **self.rollout_buffer_kwargs)
+        else:  # each rollout builds a buffer of its episodes
+            self.rollout_buffer = None  # type: ignore[assignment]
 
     def collect_rollouts(self, env: VecEnv, callback: BaseCallback, rollout_buffer: RolloutBuffer, n_rollout_steps: int) -> bool:
         """

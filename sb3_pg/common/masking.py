@@ -19,8 +19,12 @@ from gymnasium import spaces
 from sb3_contrib.common.maskable.buffers import MaskableDictRolloutBuffer, MaskableRolloutBuffer
 from sb3_contrib.common.maskable.distributions import MaskableCategoricalDistribution
 from sb3_contrib.common.maskable.policies import MaskableActorCriticPolicy
+from sb3_contrib.ppo_mask import MaskablePPO
 from stable_baselines3.common.buffers import RolloutBuffer
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
 from stable_baselines3.common.type_aliases import PyTorchObs
+from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_pg.common.policy_parts import (
     ActorModule,
@@ -145,3 +149,22 @@ def fill_masked_values_and_log_probs(
     inputs = distribution_inputs(policy, masked_observations(obs_tensor, buffer_action_masks(buffer)))  # type: ignore[arg-type]
     log_probs = policy.action_dist.proba_distribution(*inputs).log_prob(actions)
     write_values_and_log_probs(buffer, values, log_probs)
+
+
+def maskable_ppo_rollout(algorithm: OnPolicyAlgorithm, env: VecEnv, callback: BaseCallback, rollout_buffer: RolloutBuffer,
+                         n_rollout_steps: int, use_masking: bool) -> bool:
+    """
+    sb3-contrib's own per-step rollout with masks, run for one of our maskable algorithms
+    (``batched_rollout=False``): the adapter for the one place sb3-pg calls a library's method
+    on an object of another class.
+
+    sb3-contrib has no public function for it: the masked rollout is ``MaskablePPO.collect_rollouts``,
+    a method. It reads only what every ``OnPolicyAlgorithm`` with a maskable policy and buffer has
+    (the policy, env, ``_last_obs``, ``num_timesteps``, the info buffer), so it is called with our
+    algorithm as its ``self`` rather than copied. Our classes are not ``MaskablePPO``s (their
+    ``train`` is another): inheriting from it would bring PPO's arguments and update.
+
+    :return: whether the rollout completed (as ``collect_rollouts``)
+    """
+    return MaskablePPO.collect_rollouts(algorithm, env, callback, rollout_buffer, n_rollout_steps,  # type: ignore[arg-type]
+                                        use_masking=use_masking)

@@ -9,7 +9,6 @@ its policy step (:meth:`PolicyGradientBase._policy_step`) and its argument check
 """
 
 import math
-import warnings
 from abc import abstractmethod
 from typing import Any, ClassVar, TypeVar
 
@@ -20,7 +19,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.policies import ActorCriticCnnPolicy, ActorCriticPolicy, BasePolicy, MultiInputActorCriticPolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, RolloutBufferSamples, Schedule
 from stable_baselines3.common.utils import explained_variance
-from stable_baselines3.common.vec_env import VecEnv, unwrap_vec_normalize, unwrap_vec_wrapper
+from stable_baselines3.common.vec_env import VecEnv
 from torch import nn
 
 from sb3_pg.common.arguments import (
@@ -30,14 +29,14 @@ from sb3_pg.common.arguments import (
     check_option_combinations,
     check_policy_gradient_arguments,
 )
-from sb3_pg.common.buffers import PGDictRolloutBuffer, PGRolloutBuffer, ValueTargetMixin
 from sb3_pg.common.collection import RolloutCollection
-from sb3_pg.common.critic import ADAM_CRITIC_LEARNING_RATE, CriticBatch, CriticFit, shuffled_orders
+from sb3_pg.common.critic import ADAM_CRITIC_LEARNING_RATE, CriticBatch, CriticFit
+from sb3_pg.common.critic_updates import CriticUpdates
 from sb3_pg.common.episode_clock import EpisodeClock
 from sb3_pg.common.flat import assign_flat_parameters, flat_parameters
-from sb3_pg.common.overlapped_fit import OverlappedCriticFit, overlap_blocker, worker_blocker
+from sb3_pg.common.overlapped_fit import OverlappedCriticFit
 from sb3_pg.common.policy_parts import widen_critic_input
-from sb3_pg.common.return_scaling import ReturnScaler, RewardScale
+from sb3_pg.common.return_scaling import ReturnScaler, reward_scale, with_reward_scale
 from sb3_pg.common.schedules import StepSizeSchedule, as_schedule
 from sb3_pg.common.surrogate import PolicyBatch, policy_batch, surrogate_and_kl
 
@@ -93,7 +92,7 @@ class PolicyGradientBase(RolloutCollection):
     :param overlap_critic_fit: Fit the critic to batch ``k`` in a worker process while batch
         ``k + 1`` is collected (the batched rollout needs the critic only after its last step):
         the same numbers as fitting first. Off by default: it pays only where a core is free for
-        the worker (on this project's 2-vCPU machine it was slower in most measurements).
+        the worker (docs/benchmarks.md measures it).
         Asked for, it stays off, with a warning, where it would not give the same numbers (``batched_rollout=False``,
         a policy with dropout or batch norm) or its forked worker cannot run (more than one torch
         thread, no ``fork``, a daemonic process). During a rollout the model's critic is the one the
@@ -210,17 +209,7 @@ class PolicyGradientBase(RolloutCollection):
         # OnPolicyAlgorithm's setup, without SB3's n_steps x n_envs buffer where batches are episodes
         self._setup_lr_schedule()
         self.set_random_seed(self.seed)
-        if self.rollout_buffer_class is None:
-            self.rollout_buffer_class = self._default_rollout_buffer_class(isinstance(self.observation_space, spaces.Dict))
-        if issubclass(self.rollout_buffer_class, ValueTargetMixin):
-            self.rollout_buffer_kwargs = {**self.rollout_buffer_kwargs, "value_target": self.value_target,
-                                          "time_feature": self.critic_time_feature}
-        if self.batch_episodes is None:
-            self.rollout_buffer = self.rollout_buffer_class(
-                self.n_steps, self.observation_space, self.action_space, device=self.device,
-                gamma=self.gamma, gae_lambda=self.gae_lambda, n_envs=self.n_envs, **self.rollout_buffer_kwargs)
-        else:  # each rollout builds a buffer of its episodes
-            self.rollout_buffer = None  # type: ignore[assignment]
+        self._setup_rollout_buffer()
         self.policy = self._make_policy().to(self.device)  # type: ignore[assignment]  # checked just below
         self._maybe_recommend_cpu()
         if not isinstance(self.policy, self._policy_base):
@@ -234,35 +223,19 @@ class PolicyGradientBase(RolloutCollection):
         if self._learning_rate_sets_policy_step:
             self.step_size_schedule = StepSizeSchedule(self.lr_schedule, self.step_schedule, self.schedule_delta)  # type: ignore[arg-type]
         critic_rate = self._critic_rate(self.learning_rate, self.critic_learning_rate)["critic_rate"]
-        self.critic_fit = CriticFit(self.policy, self.value_fitter, critic_rate, self.n_critic_updates)
-        self.overlapped_fit = self._overlapped_fit()
-        self._warned_overlap_off = False
+        self.critic_updates = CriticUpdates(self.policy, self.value_fitter, critic_rate, self.n_critic_updates, self.batch_size,
+                                            self.value_target_mixing, self.critic_time_feature, self.overlap_critic_fit,
+                                            self.batched_rollout, type(self).__name__)
         if self.return_scaling:
             # A loaded model keeps its saved statistics (set before _setup_model runs)
             self.return_scaler = getattr(self, "return_scaler", None) or ReturnScaler()
             if self.env is not None:
-                self.env = self._with_reward_scale(self.env)
-
-    @staticmethod
-    def _default_rollout_buffer_class(dict_observations: bool) -> type[RolloutBuffer]:
-        """:return: the rollout buffer class where none is given"""
-        return PGDictRolloutBuffer if dict_observations else PGRolloutBuffer
+                self.env = with_reward_scale(self.env)
 
     def _make_policy(self) -> BasePolicy:
         """:return: a new policy of ``policy_class``, on the CPU"""
         return self.policy_class(self.observation_space, self.action_space, self.lr_schedule, use_sde=self.use_sde,
                                  **self.policy_kwargs)
-
-    def _overlapped_fit(self) -> OverlappedCriticFit | None:
-        """:return: the worker that fits the critic beside the next rollout, where ``overlap_critic_fit`` asks and it is exact"""
-        if not self.overlap_critic_fit:
-            return None
-        blocker = overlap_blocker(self.policy, self.batched_rollout)
-        if blocker is not None:
-            warnings.warn(f"overlap_critic_fit=True is off for this {type(self).__name__}: {blocker}. The critic is fitted "
-                          f"before the next rollout; pass overlap_critic_fit=False to say so", UserWarning, stacklevel=3)
-            return None
-        return OverlappedCriticFit(self.policy, self.critic_fit)
 
     def _setup_lr_schedule(self) -> None:
         # SB3's policy needs one, also where learning_rate is None (then: the Adam critic's default)
@@ -271,33 +244,18 @@ class PolicyGradientBase(RolloutCollection):
     def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
         super().set_env(env, force_reset)
         if self.return_scaling:
-            self.env = self._with_reward_scale(self.env)  # type: ignore[arg-type]  # set just above
+            self.env = with_reward_scale(self.env)  # type: ignore[arg-type]  # set just above
         # The new env's step limit, and a clock that starts with its episodes
         self.episode_clock = EpisodeClock.for_env(self.env, self.critic_time_feature)  # type: ignore[arg-type]
 
-    def _with_reward_scale(self, env: VecEnv) -> VecEnv:
-        """:return: ``env`` under a :class:`~sb3_pg.common.return_scaling.RewardScale` (itself where it has one)"""
-        if unwrap_vec_wrapper(env, RewardScale) is not None:
-            return env
-        normalize = unwrap_vec_normalize(env)
-        if normalize is not None and normalize.norm_reward:
-            warnings.warn("return_scaling=True on a VecNormalize env with norm_reward=True: the rewards are scaled twice "
-                          "(VecNormalize's scaling, then the return scale). Pass norm_reward=False to scale them once",
-                          UserWarning, stacklevel=4)
-        return RewardScale(env)
-
     def collect_rollouts(self, env: VecEnv, callback: BaseCallback, rollout_buffer: RolloutBuffer, n_rollout_steps: int) -> bool:
         """The collector's rollout; with ``return_scaling``, at this batch's return scale, updated after it."""
+        collect = super().collect_rollouts
         if not self.return_scaling:
-            return super().collect_rollouts(env, callback, rollout_buffer, n_rollout_steps)
-        wrapper = unwrap_vec_wrapper(env, RewardScale)
-        if wrapper is None:
-            raise ValueError("return_scaling=True needs the model's own env (model.get_env()), which divides the rewards")
-        scale = wrapper.scale = self.return_scaler.scale
-        collected = super().collect_rollouts(env, callback, rollout_buffer, n_rollout_steps)
-        if collected:  # the buffer an episode batch collects replaces self.rollout_buffer
-            self.return_scaler.update(self.rollout_buffer.returns, scale)
-        return collected
+            return collect(env, callback, rollout_buffer, n_rollout_steps)
+        # The returns of self.rollout_buffer: the buffer an episode batch collects replaces it
+        return self.return_scaler.collect(env, lambda: collect(env, callback, rollout_buffer, n_rollout_steps),
+                                          lambda: self.rollout_buffer.returns)
 
     @property
     def _learning_rate_sets_policy_step(self) -> bool:
@@ -311,8 +269,17 @@ class PolicyGradientBase(RolloutCollection):
         return {"critic_rate_name": "critic_learning_rate", "critic_rate": critic_learning_rate}
 
     @property
+    def critic_fit(self) -> CriticFit:
+        return self.critic_updates.fit
+
+    @property
+    def overlapped_fit(self) -> OverlappedCriticFit | None:
+        """The worker that fits the critic beside the next rollout, where ``overlap_critic_fit`` asks and it is exact"""
+        return self.critic_updates.overlapped
+
+    @property
     def critic_optimizer(self) -> th.optim.Optimizer:  # saved with the model under this name
-        return self.critic_fit.optimizer
+        return self.critic_updates.fit.optimizer
 
     @property
     def _schedule_progress(self) -> float:
@@ -326,8 +293,7 @@ class PolicyGradientBase(RolloutCollection):
 
     def _excluded_save_params(self) -> list[str]:
         # Rebuilt by _setup_model at load, from the saved settings and the env
-        return [*super()._excluded_save_params(), "step_size_schedule", "critic_fit", "episode_clock", "overlapped_fit",
-                "_warned_overlap_off"]
+        return [*super()._excluded_save_params(), "step_size_schedule", "critic_updates", "episode_clock"]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         # The policy's own optimizer only where an algorithm steps it (VanillaPG adds it)
@@ -353,8 +319,7 @@ class PolicyGradientBase(RolloutCollection):
         finally:
             # The last batch's fit, also where a callback stopped the run or an error did
             self._finish_critic_fit()
-            if self.overlapped_fit is not None:
-                self.overlapped_fit.close()
+            self.critic_updates.close()
         # SB3 writes train/ values with the next iteration's rollout stats, so the last update's
         # diagnostics would never reach the logs (one-update runs would log none)
         if log_interval is not None and self.logger.name_to_value:
@@ -379,24 +344,15 @@ class PolicyGradientBase(RolloutCollection):
         self._n_updates += 1
         self._record(logs)
         # The same batch for the critic: one copy of the buffer an update, not two
-        if self.overlapped_fit is None or not self._submit_critic_fit(data):
-            self._fit_value_function(data)
-
-    def _submit_critic_fit(self, data: RolloutBufferSamples) -> bool:
-        """Start the critic fit beside the next rollout; :return: whether it started (else: warned once, fit it now)"""
-        assert self.overlapped_fit is not None
-        if self.overlapped_fit.submit(self._critic_batch(data)):
-            return True
-        if not self._warned_overlap_off:
-            warnings.warn(f"overlap_critic_fit=True is off for now: {worker_blocker()}. The critic is fitted before the "
-                          f"next rollout", UserWarning, stacklevel=2)
-            self._warned_overlap_off = True
-        return False
+        critic_batch = self.critic_updates.batch(data, self._schedule_progress)
+        if not self.critic_updates.submit(critic_batch):
+            self._fit_value_function(critic_batch)
 
     def _finish_critic_fit(self) -> None:
         """Wait for the critic fit running beside the rollout (if one is), take its result and log it."""
-        if self.overlapped_fit is not None and self.overlapped_fit.pending:
-            self._record_critic_fit(self.overlapped_fit.result())  # type: ignore[arg-type]  # pending: not None
+        logs = self.critic_updates.finish()
+        if logs is not None:
+            self._record_critic_fit(logs)
 
     def save(self, path: Any, exclude: Any = None, include: Any = None) -> None:
         """SB3's ``save``, once the critic fit beside the rollout (if one runs) has ended: as a sequential fit leaves it."""
@@ -438,27 +394,16 @@ class PolicyGradientBase(RolloutCollection):
     def _surrogate_and_kl(self, batch: PolicyBatch) -> tuple[float, float]:
         return surrogate_and_kl(self.policy, batch)
 
-    def _critic_batch(self, data: RolloutBufferSamples) -> CriticBatch:
-        """What the critic fit of this update reads, its Adam shuffles drawn now (from torch's generator, in the main process)."""
-        # The thesis's code mixes the old predictions into the targets (a damped fit)
-        targets = data.returns
-        if self.value_target_mixing > 0:
-            targets = (1.0 - self.value_target_mixing) * data.returns + self.value_target_mixing * data.old_values
-        time = data.time_features if self.critic_time_feature else None  # type: ignore[attr-defined]
-        orders = shuffled_orders(len(targets), self.n_critic_updates, targets.device) if self.value_fitter == "adam" else None
-        return CriticBatch(data.observations, targets, data.old_values, self.n_critic_updates, self.batch_size,
-                           self._schedule_progress, time, orders)
-
-    def _fit_value_function(self, data: RolloutBufferSamples | None = None) -> dict[str, Any]:
+    def _fit_value_function(self, batch: CriticBatch | None = None) -> dict[str, Any]:
         """
-        Fit the critic to the batch's targets (the rollout buffer's by default) now, and log it;
-        a non-finite result restores it.
+        Fit the critic to ``batch`` (the rollout buffer's by default) now, and log it; a
+        non-finite result restores it.
 
         :return: the fit's logs
         """
-        if data is None:
-            data = next(self.rollout_buffer.get(batch_size=None))
-        return self._record_critic_fit(self.critic_fit.fit_batch(self._critic_batch(data)))
+        if batch is None:
+            batch = self.critic_updates.batch(next(self.rollout_buffer.get(batch_size=None)), self._schedule_progress)
+        return self._record_critic_fit(self.critic_updates.fit.fit_batch(batch))
 
     def _record_critic_fit(self, logs: dict[str, Any]) -> dict[str, Any]:
         """Log one critic fit's result under ``train/``, counting it where it was undone; :return: its logs"""
@@ -481,6 +426,6 @@ class PolicyGradientBase(RolloutCollection):
         if isinstance(log_std, nn.Parameter):
             self.logger.record("train/std", th.exp(log_std).mean().item())
         if self.return_scaling:  # the scale of this batch's rewards and targets
-            self.logger.record("train/return_scale", unwrap_vec_wrapper(self.env, RewardScale).scale)  # type: ignore[union-attr,arg-type]
+            self.logger.record("train/return_scale", reward_scale(self.env))  # type: ignore[arg-type]  # a model with return_scaling has its env
         self.logger.record("train/skipped_policy_steps", self.n_skipped_policy_steps)
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")

@@ -16,9 +16,12 @@ targets, against VecNormalize's running discounted sum of rewards, updated at ev
 when it changes (between batches only), and in that it never clips the rewards.
 """
 
+import warnings
+from collections.abc import Callable
+
 import numpy as np
 from stable_baselines3.common.running_mean_std import RunningMeanStd
-from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
+from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper, unwrap_vec_normalize, unwrap_vec_wrapper
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepReturn
 
 #: Added to the variance before its square root (Tianshou's ``eps``)
@@ -64,3 +67,41 @@ class ReturnScaler:
         if returns.size and np.all(np.isfinite(returns)):
             self.return_rms.update(returns)
 
+    def collect(self, env: VecEnv, collect_rollout: Callable[[], bool], batch_returns: Callable[[], np.ndarray]) -> bool:
+        """
+        One rollout at this batch's scale, the variance updated after it.
+
+        :param env: The env the rollout steps (the algorithm's own, under a :class:`RewardScale`)
+        :param collect_rollout: The rollout; :return: whether it completed (as SB3's ``collect_rollouts``)
+        :param batch_returns: The completed batch's value targets (read after the rollout: an episode
+            batch builds its own buffer)
+        """
+        wrapper = unwrap_vec_wrapper(env, RewardScale)
+        if wrapper is None:
+            raise ValueError("return_scaling=True needs the model's own env (model.get_env()), which divides the rewards")
+        scale = wrapper.scale = self.scale
+        collected = collect_rollout()
+        if collected:
+            self.update(batch_returns(), scale)
+        return collected
+
+
+def with_reward_scale(env: VecEnv) -> VecEnv:
+    """:return: ``env`` under a :class:`RewardScale` (itself where it has one); a warning where VecNormalize scales rewards too"""
+    if unwrap_vec_wrapper(env, RewardScale) is not None:
+        return env
+    normalize = unwrap_vec_normalize(env)
+    if normalize is not None and normalize.norm_reward:
+        # stacklevel: the algorithm's constructor or set_env, as called by the user's code
+        warnings.warn("return_scaling=True on a VecNormalize env with norm_reward=True: the rewards are scaled twice "
+                      "(VecNormalize's scaling, then the return scale). Pass norm_reward=False to scale them once",
+                      UserWarning, stacklevel=4)
+    return RewardScale(env)
+
+
+def reward_scale(env: VecEnv) -> float:
+    """:return: the scale the rewards of ``env``'s current batch are divided by"""
+    wrapper = unwrap_vec_wrapper(env, RewardScale)
+    if wrapper is None:
+        raise ValueError("the env has no RewardScale wrapper (return_scaling=True puts one on the model's own env)")
+    return float(wrapper.scale)

@@ -31,8 +31,8 @@ def register() -> None:
     """
     from rl_zoo3 import hyperparams_opt, utils
 
+    from sb3_pg.envs.masked import register_masked_envs
     from sb3_pg.zoo import samplers
-    from sb3_pg.zoo.masked_envs import register_masked_envs
 
     utils.ALGOS.update(ZOO_ALGOS)
     utils.ALGOS.update(CONTRIB_ALGOS)

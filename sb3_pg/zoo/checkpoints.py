@@ -271,7 +271,7 @@ def restore_pending_logs(logger: Logger, state: CheckpointState) -> None:
 class AppendingCSVOutputFormat(CSVOutputFormat):
     """
     SB3's CSV output continuing an existing file: its columns are the file's, new rows go after
-    its rows (SB3's own truncates the file it opens).
+    its rows (SB3's own truncates the file it opens; its constructor has no mode to ask otherwise).
 
     :param filename: The CSV file, created if missing
     """
@@ -282,12 +282,13 @@ class AppendingCSVOutputFormat(CSVOutputFormat):
             super().__init__(filename)
             return
         keys, _ = _data_rows(path)
-        # Read and write: SB3 rewrites the header in place when a new column appears
+        # SB3's writer set up by its own constructor, on a file it may truncate; then given the
+        # existing file (read and write: SB3 rewrites the header in place when a new column appears)
+        super().__init__(os.devnull)
+        self.file.close()
         self.file = open(path, "r+")
         self.file.seek(0, os.SEEK_END)
-        self.keys = keys
-        self.separator = ","
-        self.quotechar = '"'
+        self.keys = list(keys)
 
 
 class ResumedLogger(Logger):

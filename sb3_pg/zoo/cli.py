@@ -1,21 +1,9 @@
 """
-The ``sb3-pg`` command (also ``python -m sb3_pg``): rl_zoo3's commands with our algorithms
-registered, every rl_zoo3 flag passed through.
-
-    sb3-pg                          train the embedded default (thesis Table 4.2, TRPO on CartPole-v0)
-    sb3-pg train --algo sb3pg_trpo --env CartPole-v1 -P
-    sb3-pg train --experiment table4.2-cartpole --seed 3
-    sb3-pg enjoy --algo sb3pg_trpo --env CartPole-v0 -f logs
-    sb3-pg train --algo sb3pg_trpo --env CartPole-v1 -optimize --storage logs/study.log --study-name s
-    sb3-pg plot_train --algo sb3pg_trpo --env CartPole-v0 -f logs
-    sb3-pg experiments              list the thesis experiments by name
-    sb3-pg benchmark --runs table4.2-cartpole fig2.6-cartpole-adam --seeds 0 1 2 --n-jobs 2 --out bench
-    sb3-pg speed --envs CartPole-v1 HalfCheetah-v5 --scaling
-    sb3-pg benchmark ... --ray auto --checkpoint-freq 100000   runs as Ray tasks, resumable after a crash
-    sb3-pg tune --ray auto --workers 8 --storage URL --study-name S -- --algo sb3pg_trpo --env CartPole-v1 --n-trials 10
-
-Bad input (unknown algorithm, env or experiment, a misspelt hyperparameter, a missing config)
-prints one line naming the problem and exits with status 2, before anything is written.
+rl_zoo3's commands with our algorithms registered, every rl_zoo3 flag passed through:
+``train`` (with our experiment manager, ``--experiment`` and our own flags), ``enjoy`` (a maskable
+agent with the env's masks), ``record_video``, ``record_training``, the plot commands, and
+``experiments`` (the thesis's experiments by name). The ``sb3-pg`` command (:mod:`sb3_pg.cli`)
+dispatches to them.
 """
 
 import argparse
@@ -23,32 +11,12 @@ import contextlib
 import importlib
 import runpy
 import sys
-import types
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any, NamedTuple
 
+from sb3_pg.zoo import rl_zoo_hooks
 from sb3_pg.zoo.config import EXPERIMENTS, UsageError, closest, experiment
-
-#: What the commands import from the zoo extra (``pip install -e ".[zoo]"`` in the sb3-pg checkout)
-ZOO_EXTRA_MODULES = ("rl_zoo3", "yaml", "optuna", "sb3_contrib")
-
-# What a bare `sb3-pg` trains: the thesis's Table 4.2 TRPO on CartPole-v0, in about a minute, with a
-# progress bar, a line per evaluation and a closing block (--verbose 2: rl-zoo's logger tables too)
-DEFAULT_TRAIN_ARGS = ["--experiment", "table4.2-cartpole", "--seed", "0", "--num-threads", "1", "-P", "--verbose", "0"]
-
-
-def _check_zoo_extra() -> None:
-    """:raises UsageError: naming the extra to install, if a module of it is missing"""
-    missing = []
-    for module in ZOO_EXTRA_MODULES:
-        try:
-            importlib.import_module(module)
-        except ImportError:
-            missing.append(module)
-    if missing:
-        raise UsageError(f"the sb3-pg command needs the zoo extra: pip install -e \".[zoo]\" in the sb3-pg checkout (missing: "
-                         f"{', '.join(missing)})")
 
 
 def _pre_parser() -> argparse.ArgumentParser:
@@ -75,7 +43,6 @@ def _check_algo(algo: str | None) -> None:
 
 
 def _check_env(env_id: str, gym_packages: list[str]) -> None:
-    import importlib
 
     import gymnasium as gym
     import rl_zoo3.import_envs  # noqa: F401  (registers rl-zoo's own envs)
@@ -153,21 +120,8 @@ def train(argv: list[str]) -> None:
               "  --env-processes N  step the envs in N processes, this one included, each its share in turn\n"
               "                     (sb3_pg.common.split_vec_env.SplitVecEnv; 1, the default: rl_zoo3's --vec-env)\n")
     zoo_argv, options = _train_argv(argv)
-    # rl_zoo3's train() has no hook for its manager class: the module-level name it looks up is the hook
-    rl_zoo3.train.ExperimentManager = SB3PGExperimentManager.with_options(*options)  # type: ignore[misc]
-    _run_with_argv("train", zoo_argv, rl_zoo3.train.train)
-
-
-def _model_path_or_usage_error(get_model_path: Callable[..., tuple[str, str, str]]) -> Callable[..., tuple[str, str, str]]:
-    """rl_zoo3's model lookup, whose "folder was not found" / "no model found" become a :class:`UsageError`."""
-
-    def lookup(*args, **kwargs) -> tuple[str, str, str]:
-        try:
-            return get_model_path(*args, **kwargs)
-        except (ValueError, AssertionError) as error:
-            raise UsageError(str(error) or type(error).__name__) from error
-
-    return lookup
+    with rl_zoo_hooks.experiment_manager(SB3PGExperimentManager.with_options(*options)):
+        _run_with_argv("train", zoo_argv, rl_zoo3.train.train)
 
 
 class MaskedPlayer:
@@ -191,47 +145,18 @@ class MaskedPlayer:
         return getattr(self.model, name)
 
 
-@contextlib.contextmanager
-def _masked_play(algo: str | None) -> Iterator[None]:
-    """While open, rl_zoo3's ``enjoy`` plays a maskable ``algo`` with the env's masks (:class:`MaskedPlayer`)."""
-    from sb3_pg.zoo import MASKABLE_ALGOS
-
-    if algo not in MASKABLE_ALGOS:
-        yield
-        return
-    import rl_zoo3.enjoy
-
-    envs: list[Any] = []
-    algo_class = rl_zoo3.enjoy.ALGOS[algo]
-    create_test_env = rl_zoo3.enjoy.create_test_env
-
-    def create_and_keep(*args: Any, **kwargs: Any) -> Any:
-        envs.append(create_test_env(*args, **kwargs))
-        return envs[-1]
-
-    loader = types.SimpleNamespace(load=lambda *args, **kwargs: MaskedPlayer(algo_class.load(*args, **kwargs), envs[-1]))
-    # enjoy looks both names up in its module when it runs: they are the hook
-    rl_zoo3.enjoy.create_test_env, rl_zoo3.enjoy.ALGOS[algo] = create_and_keep, loader  # type: ignore[assignment]
-    try:
-        yield
-    finally:
-        rl_zoo3.enjoy.create_test_env, rl_zoo3.enjoy.ALGOS[algo] = create_test_env, algo_class
-
-
 def enjoy(argv: list[str]) -> None:
     """rl_zoo3's ``enjoy``: load a trained agent from the log folder and run it (a maskable one with the env's masks)."""
     import rl_zoo3.enjoy
 
+    from sb3_pg.zoo import MASKABLE_ALGOS
+
     known, _ = _pre_parser().parse_known_args(argv)
     _check_algo(known.algo)
     # Only the lookup of the agent is bad input; an error after it (loading, running) is not
-    original = rl_zoo3.enjoy.get_model_path
-    rl_zoo3.enjoy.get_model_path = _model_path_or_usage_error(original)
-    try:
-        with _masked_play(known.algo):
-            _run_with_argv("enjoy", argv, rl_zoo3.enjoy.enjoy)
-    finally:
-        rl_zoo3.enjoy.get_model_path = original
+    with rl_zoo_hooks.model_lookup_as_usage_error(), \
+            rl_zoo_hooks.enjoy_loads(known.algo, MaskedPlayer) if known.algo in MASKABLE_ALGOS else contextlib.nullcontext():
+        _run_with_argv("enjoy", argv, rl_zoo3.enjoy.enjoy)
 
 
 def _module_command(module: str) -> Callable[[list[str]], None]:
@@ -311,7 +236,8 @@ def _run_with_argv(name: str, argv: list[str], function: Callable[[], object]) -
         sys.argv = saved
 
 
-COMMANDS: dict[str, Callable[[list[str]], None]] = {
+#: The ``sb3-pg`` commands that run rl_zoo3's (each takes the argv after its name)
+ZOO_COMMANDS: dict[str, Callable[[list[str]], None]] = {
     "train": train,
     "enjoy": enjoy,
     "record_video": _module_command("rl_zoo3.record_video"),
@@ -320,41 +246,4 @@ COMMANDS: dict[str, Callable[[list[str]], None]] = {
     "plot_from_file": _plot_command("plot_from_file"),
     "all_plots": _plot_command("all_plots"),
     "experiments": list_experiments,
-    "benchmark": lambda argv: __import__("sb3_pg.zoo.benchmark", fromlist=["main"]).main(argv),
-    "speed": lambda argv: __import__("sb3_pg.zoo.speed", fromlist=["main"]).main(argv),
-    "tune": lambda argv: __import__("sb3_pg.zoo.tune", fromlist=["main"]).main(argv),
 }
-
-
-def main(argv: list[str] | None = None) -> None:
-    """
-    Entry point of ``sb3-pg`` and ``python -m sb3_pg``.
-
-    :param argv: command and its arguments (default: ``sys.argv[1:]``); no command, or one that
-        starts with ``-``, trains the embedded default with those arguments on top
-    """
-    argv = list(sys.argv[1:] if argv is None else argv)
-    if argv and argv[0] in ("-h", "--help"):
-        print(__doc__.strip())
-        print("\ncommands:", ", ".join(COMMANDS))
-        print("train, enjoy, record_video, record_training and the plot commands take rl_zoo3's flags "
-              "(`sb3-pg train -h`); benchmark, speed and tune take their own (`sb3-pg benchmark -h`)")
-        return
-    if not argv or argv[0].startswith("-"):
-        argv = ["train", *DEFAULT_TRAIN_ARGS, *argv]
-    command, arguments = argv[0], argv[1:]
-    try:
-        if command not in COMMANDS:
-            raise UsageError(f"unknown command {command!r}{closest(command, list(COMMANDS))}; one of {', '.join(COMMANDS)}")
-        _check_zoo_extra()
-        from sb3_pg.zoo import register
-
-        register()
-        COMMANDS[command](arguments)
-    except UsageError as error:
-        print(f"sb3-pg: error: {error}", file=sys.stderr)
-        sys.exit(2)
-
-
-if __name__ == "__main__":
-    main()

@@ -12,8 +12,6 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any, ClassVar
 
-import numpy as np
-import rl_zoo3.exp_manager
 from gymnasium.error import DependencyNotInstalled
 from rl_zoo3.callbacks import TrialEvalCallback
 from rl_zoo3.exp_manager import ExperimentManager
@@ -21,13 +19,13 @@ from rl_zoo3.utils import ALGOS
 from sb3_contrib.common.maskable.callbacks import MaskableEvalCallback
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList, EvalCallback, ProgressBarCallback
-from stable_baselines3.common.logger import KVWriter, TensorBoardOutputFormat, make_output_format
+from stable_baselines3.common.logger import KVWriter, make_output_format
 from stable_baselines3.common.utils import get_latest_run_id
 from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_pg.common.arguments import InvalidArgumentError, InvalidArgumentTypeError
 from sb3_pg.common.split_vec_env import SplitVecEnv
-from sb3_pg.zoo import CONTRIB_ALGOS, MASKABLE_ALGOS, ZOO_ALGOS
+from sb3_pg.zoo import CONTRIB_ALGOS, MASKABLE_ALGOS, ZOO_ALGOS, rl_zoo_hooks
 from sb3_pg.zoo.checkpoints import (
     AppendingCSVOutputFormat,
     CheckpointState,
@@ -43,6 +41,7 @@ from sb3_pg.zoo.checkpoints import (
     save_atomically,
 )
 from sb3_pg.zoo.config import UsageError, check_hyperparameters, default_config
+from sb3_pg.zoo.run_reports import EvaluationLine, PurgingTensorBoardOutputFormat, closing_lines, report_interrupted
 from sb3_pg.zoo.run_state import (
     identity_differences,
     restore_eval_callback,
@@ -59,24 +58,15 @@ class MaskableTrialEvalCallback(TrialEvalCallback, MaskableEvalCallback):
     """rl_zoo3's Optuna evaluation callback, evaluating with the env's action masks (sb3-contrib's ``MaskableEvalCallback``)."""
 
 
-@contextlib.contextmanager
-def masked_evaluation(algo: str) -> Iterator[None]:
+def masked_evaluation(algo: str) -> contextlib.AbstractContextManager[None]:
     """
     While it is open, rl_zoo3's manager builds sb3-contrib's ``MaskableEvalCallback`` (and its
     Optuna variant) for a maskable ``algo``: SB3's ``EvalCallback`` would predict without the
-    masks and send invalid actions to the eval env. rl_zoo3 has no hook for the class: the
-    module-level names it looks up are the hook.
+    masks and send invalid actions to the eval env (:mod:`sb3_pg.zoo.rl_zoo_hooks`).
     """
     if algo not in MASKABLE_ALGOS:
-        yield
-        return
-    module = rl_zoo3.exp_manager
-    saved = module.EvalCallback, module.TrialEvalCallback
-    module.EvalCallback, module.TrialEvalCallback = MaskableEvalCallback, MaskableTrialEvalCallback  # type: ignore[misc]
-    try:
-        yield
-    finally:
-        module.EvalCallback, module.TrialEvalCallback = saved  # type: ignore[misc]
+        return contextlib.nullcontext()
+    return rl_zoo_hooks.evaluation_callbacks(MaskableEvalCallback, MaskableTrialEvalCallback)
 
 
 class SB3PGExperimentManager(ExperimentManager):
@@ -280,45 +270,15 @@ class SB3PGExperimentManager(ExperimentManager):
             assert vec_normalize is not None
             save_atomically(Path(self.params_path) / "vecnormalize.pkl", lambda path: vec_normalize.save(str(path)))
         if self.interrupted_by is not None:
-            self._report_interrupted(model)
+            report_interrupted(Path(self.save_path), self.checkpoint_freq, model.num_timesteps, self.n_timesteps)
             raise SystemExit(128 + int(self.interrupted_by))
         mark_finished(run, model.num_timesteps, self.n_timesteps)
         # The final model is saved: the run needs its checkpoint no more
         if self.checkpoint_freq:
             remove_checkpoint(run)
-        print("\n".join(self._closing_lines(model)), flush=True)
-
-    def _closing_lines(self, model: BaseAlgorithm) -> list[str]:
-        """:return: what a finished run says last: what it trained, how well it does, where it is, what to run next"""
-        env, run = self.env_name.gym_id, Path(self.save_path)
-        folder = Path(self.log_path).parent
         elapsed = time.time() - self._learn_started
-        evaluated = [c for c in self._eval_callbacks() if len(c.evaluations_results)]
-        if evaluated:
-            how_well = (f"last evaluation (step {evaluated[0].evaluations_timesteps[-1]}): "
-                        f"{last_evaluation(evaluated[0])}, deterministic")
-        else:
-            rewards = [info["r"] for info in model.ep_info_buffer] if model.ep_info_buffer else []
-            how_well = (f"mean training return {np.mean(rewards):.1f} over its last {len(rewards)} episodes (no evaluation)"
-                        if rewards else "no episode finished")
-        run_id = run.name.rsplit("_", 1)[-1]
-        return ["", f"Trained {self.algo} on {env}: {model.num_timesteps} steps in {elapsed:.0f} s; {how_well}.",
-                f"Saved to {run / (env + '.zip')} (config, monitors and logs beside it in {run}).", "Next:",
-                f"  watch it:       sb3-pg enjoy --algo {self.algo} --env {env} -f {folder} --exp-id {run_id}",
-                f"  plot it:        sb3-pg plot_train --algo {self.algo} --env {env} -f {folder}",
-                f"  train it more:  sb3-pg train --algo {self.algo} --env {env} -f {folder} -i {run / (env + '.zip')}",
-                "  every logged value of each iteration: add --verbose 2 (or --progress-csv for progress.csv)"]
-
-    def _report_interrupted(self, model: BaseAlgorithm) -> None:
-        folder = checkpoint_folder(Path(self.save_path)) if self.checkpoint_freq else None
-        if folder is not None:
-            then = f"the same command resumes from its checkpoint at step {read_state(folder).num_timesteps} ({folder})"
-        elif self.checkpoint_freq:
-            then = "it had no checkpoint yet: the same command starts it again"
-        else:
-            then = "without --checkpoint-freq the same command starts it again"
-        print(f"interrupted at step {model.num_timesteps} of {self.n_timesteps}: the model trained so far is saved in "
-              f"{self.save_path}, but the run is not finished; {then}", file=sys.stderr, flush=True)
+        print("\n".join(closing_lines(self.algo, self.env_name.gym_id, Path(self.save_path), Path(self.log_path).parent,
+                                     elapsed, self._eval_callbacks(), model)), flush=True)
 
     def create_callbacks(self):
         with masked_evaluation(self.algo):
@@ -406,42 +366,6 @@ class SB3PGExperimentManager(ExperimentManager):
                 raise UsageError(f"{self.env_name.gym_id} needs an optional dependency: pip install \"gymnasium[{extra}]\" "
                                  f"({str(error).splitlines()[0]})") from error
             raise UsageError(f"{self.algo} on {self.env_name.gym_id}: {error}") from error
-
-
-class EvaluationLine(BaseCallback):
-    """After each evaluation of an ``EvalCallback`` (its ``callback_after_eval``): one line, the result and the best so far."""
-
-    def _on_step(self) -> bool:
-        evaluation = self.parent
-        assert isinstance(evaluation, EvalCallback)
-        if evaluation.evaluations_results:
-            print(f"eval at step {self.num_timesteps}: {last_evaluation(evaluation)} (best {evaluation.best_mean_reward:.1f})",
-                  flush=True)
-        return True
-
-
-def last_evaluation(evaluation: EvalCallback) -> str:
-    """:return: ``evaluation``'s last result: ``mean return M +/- S over N episodes``"""
-    returns = np.asarray(evaluation.evaluations_results[-1], dtype=float)
-    return f"mean return {returns.mean():.1f} +/- {returns.std():.1f} over {len(returns)} episodes"
-
-
-class PurgingTensorBoardOutputFormat(TensorBoardOutputFormat):
-    """
-    SB3's TensorBoard output; with ``purge_step``, TensorBoard drops the events at and after that
-    step that earlier writers left in the folder (what an interrupted attempt logged after its checkpoint).
-
-    :param folder: The run's TensorBoard folder
-    :param purge_step: The first step this writer logs again, or ``None``
-    """
-
-    def __init__(self, folder: str, purge_step: int | None = None):
-        super().__init__(folder)
-        if purge_step is not None:
-            from torch.utils.tensorboard import SummaryWriter
-
-            self.writer.close()
-            self.writer = SummaryWriter(log_dir=folder, purge_step=purge_step)
 
 
 @contextlib.contextmanager

@@ -190,7 +190,8 @@ def train_on_node(spec_text: str, seed: int, n_timesteps: int | None, checkpoint
     """
     import ray
 
-    from sb3_pg.zoo.benchmark import parse_spec, run_folder, run_one
+    from sb3_pg.experiments.runner import run_one
+    from sb3_pg.experiments.specs import parse_spec, run_folder
 
     spec = parse_spec(spec_text)
     key = store_key(spec_text, seed)
@@ -241,7 +242,8 @@ def run_on_ray(address: str, out: Path, jobs: list[tuple[Any, int]], n_timesteps
 
 def _run_grid(ray: Any, address: str, out: Path, jobs: list[tuple[Any, int]], n_timesteps: int | None, checkpoint_freq: int,
               cpus_per_run: float) -> list[dict[str, Any]]:
-    from sb3_pg.zoo.benchmark import done_line, failure_report, run_folder
+    from sb3_pg.experiments.runner import done_line, failure_report
+    from sb3_pg.experiments.specs import run_folder
 
     task = ray.remote(max_retries=MAX_RETRIES)(train_on_node)
     todo = []

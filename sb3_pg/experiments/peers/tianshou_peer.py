@@ -241,8 +241,8 @@ def evaluate(folder: Path, n_episodes: int, seed: int) -> tuple[list[float], lis
 
 
 def main(argv: list[str]) -> None:
-    """``python -m sb3_pg.zoo.tianshou_peer --algo tianshou_trpo --env Hopper-v5 --seed 0 -f FOLDER [-n STEPS]``"""
-    parser = argparse.ArgumentParser(prog="python -m sb3_pg.zoo.tianshou_peer", description=__doc__,
+    """``python -m sb3_pg.experiments.peers.tianshou_peer --algo tianshou_trpo --env Hopper-v5 --seed 0 -f FOLDER [-n STEPS]``"""
+    parser = argparse.ArgumentParser(prog="python -m sb3_pg.experiments.peers.tianshou_peer", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--algo", choices=PEER_ALGOS, required=True)
     parser.add_argument("--env", required=True)

@@ -13,7 +13,7 @@ result, its evaluation and its columns' names and lengths), then the columns' va
 little-endian float64, each column byte-shuffled (its values' first bytes, then their second
 bytes, ...: neighbouring values share their leading bytes, which gzip then finds; half the size
 of the same numbers as text). The values are those of the run's ``progress.csv`` exactly (as
-:func:`sb3_pg.zoo.benchmark.read_progress` parses them), so a summary or a plot made from a
+:func:`sb3_pg.experiments.benchmark.read_progress` parses them), so a summary or a plot made from a
 record is the one made from the working folder, bit for bit; the same runs give the same bytes.
 """
 

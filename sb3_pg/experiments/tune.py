@@ -17,7 +17,7 @@ import sys
 import tempfile
 from typing import Any
 
-from sb3_pg.zoo.cluster import MAX_RETRIES, import_ray
+from sb3_pg.experiments.cluster import MAX_RETRIES, import_ray
 from sb3_pg.zoo.config import UsageError
 
 

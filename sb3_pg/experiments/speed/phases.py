@@ -33,9 +33,9 @@ from stable_baselines3.common.utils import obs_as_tensor
 
 from sb3_pg import TRPO
 from sb3_pg.common.rollout import ActionSampler
+from sb3_pg.experiments.speed.entries import entry_report
+from sb3_pg.experiments.speed.timing import PhaseTimes, action_dimension, contrib_policy_step, start_learning, timed, vec_env
 from sb3_pg.zoo.config import UsageError
-from sb3_pg.zoo.speed_entry import entry_report
-from sb3_pg.zoo.timing import PhaseTimes, action_dimension, contrib_policy_step, start_learning, timed, vec_env
 
 
 def build_pair(env_id: str, n_steps: int, net: list[int], seed: int = 0) -> tuple[TRPO, ContribTRPO]:
@@ -182,7 +182,7 @@ def main(argv: list[str]) -> None:
                         help="envs of the one-env comparison (default: CartPole-v1 HalfCheetah-v5, unless --entries is given)")
     parser.add_argument("--entries", nargs="+", default=[], metavar="ENV",
                         help="time the default YAML entries of these envs instead, as rl-zoo builds them "
-                             "(sb3_pg.zoo.speed_entry)")
+                             "(sb3_pg.experiments.speed.entries)")
     parser.add_argument("--algo", default="sb3pg_trpo", help="whose default entries --entries times")
     parser.add_argument("--contrib-defaults", action="store_true",
                         help="--entries with sb3-contrib's TRPO defaults (one env, 2048 steps) in place of the entries' settings")

@@ -10,7 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
-from sb3_pg.zoo.benchmark import DIAGNOSTICS, series, solved_threshold
+from sb3_pg.experiments.progress import DIAGNOSTICS, series
+from sb3_pg.experiments.summaries import solved_threshold
 
 
 def _curve_matrix(results: list[dict], key: str, x_axis: str) -> tuple[np.ndarray, np.ndarray]:

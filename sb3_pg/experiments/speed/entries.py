@@ -32,9 +32,9 @@ from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
 
 from sb3_pg.common.policy_gradient import PolicyGradientBase
 from sb3_pg.common.rollout import fill_values_and_log_probs, predict_values
+from sb3_pg.experiments.speed.timing import PhaseTimes, action_dimension, contrib_policy_step, start_learning, timed, vec_env
 from sb3_pg.zoo import register
 from sb3_pg.zoo.experiment_manager import SB3PGExperimentManager
-from sb3_pg.zoo.timing import PhaseTimes, action_dimension, contrib_policy_step, start_learning, timed, vec_env
 
 #: Our TRPO's arguments that sb3-contrib's TRPO takes with the same meaning
 SAME_MEANING = ("n_steps", "gamma", "gae_lambda", "normalize_advantage", "cg_max_steps", "line_search_shrinking_factor",

@@ -1,7 +1,8 @@
 """
 The masking benchmark's tasks, registered with gymnasium by :func:`register_masked_envs` (which
-:func:`sb3_pg.zoo.register` calls), and :class:`InvalidActionCounter`, which tells every step
-whether the action it received was valid.
+:func:`sb3_pg.zoo.register` calls), each wrapped in
+:class:`~sb3_pg.envs.invalid_actions.InvalidActionCounter`, which tells every step whether the action
+it received was valid.
 
 - ``InvalidActionDiscrete-v0``: sb3-contrib's ``InvalidActionEnvDiscrete`` (40 actions, 30 of them
   invalid at each step, drawn anew; reward 1 for naming the state, 100 steps);
@@ -19,47 +20,12 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from sb3_pg.envs.invalid_actions import InvalidActionCounter
+
 #: The ids :func:`register_masked_envs` registers
 MASKED_TASKS = ("InvalidActionDiscrete-v0", "InvalidActionMultiDiscrete-v0", "TicTacToe-v0", "Knapsack-v0")
 #: Rows, columns and diagonals of the 3x3 board
 LINES = [(0, 1, 2), (3, 4, 5), (6, 7, 8), (0, 3, 6), (1, 4, 7), (2, 5, 8), (0, 4, 8), (2, 4, 6)]
-
-
-def action_is_valid(action_space: spaces.Space, masks: np.ndarray, action: Any) -> bool:
-    """
-    :param action_space: A ``Discrete``, ``MultiDiscrete`` or ``MultiBinary`` space
-    :param masks: The env's flat action masks (sb3-contrib's layout: each sub-action's choices in turn)
-    :param action: The action sent to the env
-    :return: whether every sub-action's choice is valid under ``masks``
-    """
-    masks = np.asarray(masks, dtype=bool).reshape(-1)
-    values = np.atleast_1d(np.asarray(action)).astype(int).reshape(-1)
-    if isinstance(action_space, spaces.Discrete):
-        sizes = [int(action_space.n)]
-        values = values - int(action_space.start)
-    elif isinstance(action_space, spaces.MultiDiscrete):
-        sizes = [int(n) for n in np.asarray(action_space.nvec).reshape(-1)]
-    else:
-        sizes = [2] * int(np.prod(action_space.shape or ()))
-    offsets = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(int)
-    return all(0 <= v < s and masks[o + v] for v, s, o in zip(values, sizes, offsets, strict=True))
-
-
-class InvalidActionCounter(gym.Wrapper):
-    """
-    Before each step, checks the action against the env's ``action_masks()`` and puts
-    ``info["invalid_action"]`` (``True`` or ``False``) in the step's info, for
-    :class:`~sb3_pg.common.callbacks.InvalidActionShare` to count. Where the env itself ends the
-    episode on an invalid action (TicTacToe), the flag says why.
-
-    :param env: An env with an ``action_masks()`` method
-    """
-
-    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
-        """The env's step, its info with ``invalid_action``."""
-        valid = action_is_valid(self.action_space, self.env.get_wrapper_attr("action_masks")(), action)
-        obs, reward, terminated, truncated, info = self.env.step(action)
-        return obs, float(reward), terminated, truncated, {**info, "invalid_action": not valid}
 
 
 class TicTacToeEnv(gym.Env):

@@ -1,0 +1,1 @@
+"""Other libraries' algorithms run through the same benchmark (Tianshou's TRPO, NPG, REINFORCE)."""
