@@ -325,6 +325,15 @@ class RolloutCollection(BatchedRolloutMixin, EpisodeBatchMixin):
     value_target: str
     critic_time_feature: bool
 
+    def _setup_episode_clock(self) -> None:
+        """Each env's step in its episode, and the env's step limit (the critic's ``t / T``): an env without one fails here."""
+        self.episode_clock = EpisodeClock.for_env(self.env, self.critic_time_feature) if self.env is not None else EpisodeClock()
+
+    def set_env(self, env: Any, force_reset: bool = True) -> None:
+        super().set_env(env, force_reset)
+        # The new env's step limit, and a clock that starts with its episodes
+        self._setup_episode_clock()
+
     @staticmethod
     def _default_rollout_buffer_class(dict_observations: bool) -> type[RolloutBuffer]:
         """:return: the rollout buffer class where none is given"""

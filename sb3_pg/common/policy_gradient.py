@@ -30,19 +30,16 @@ from sb3_pg.common.arguments import (
     check_policy_gradient_arguments,
 )
 from sb3_pg.common.collection import RolloutCollection
-from sb3_pg.common.critic import ADAM_CRITIC_LEARNING_RATE, CriticBatch, CriticFit
-from sb3_pg.common.critic_updates import CriticUpdates
-from sb3_pg.common.episode_clock import EpisodeClock
-from sb3_pg.common.flat import assign_flat_parameters, flat_parameters
-from sb3_pg.common.overlapped_fit import OverlappedCriticFit
+from sb3_pg.common.critic import ADAM_CRITIC_LEARNING_RATE
+from sb3_pg.common.critic_updates import BaselineFitMixin, CriticUpdates
 from sb3_pg.common.policy_parts import widen_critic_input
 from sb3_pg.common.return_scaling import ReturnScaler, reward_scale, with_reward_scale
 from sb3_pg.common.schedules import StepSizeSchedule, as_schedule
-from sb3_pg.common.surrogate import PolicyBatch, policy_batch, surrogate_and_kl
+from sb3_pg.common.surrogate import PolicyBatch, guarded_step, policy_batch, surrogate_and_kl
 
 SelfPolicyGradientBase = TypeVar("SelfPolicyGradientBase", bound="PolicyGradientBase")
 
-class PolicyGradientBase(RolloutCollection):
+class PolicyGradientBase(BaselineFitMixin, RolloutCollection):
     """
     Common base of VanillaPG, NPG and TRPO (not to be used directly).
 
@@ -205,7 +202,7 @@ class PolicyGradientBase(RolloutCollection):
 
     def _setup_model(self) -> None:
         # The env's step limit first: an env without one fails before any network is built
-        self.episode_clock = EpisodeClock.for_env(self.env, self.critic_time_feature) if self.env is not None else EpisodeClock()
+        self._setup_episode_clock()
         # OnPolicyAlgorithm's setup, without SB3's n_steps x n_envs buffer where batches are episodes
         self._setup_lr_schedule()
         self.set_random_seed(self.seed)
@@ -223,9 +220,9 @@ class PolicyGradientBase(RolloutCollection):
         if self._learning_rate_sets_policy_step:
             self.step_size_schedule = StepSizeSchedule(self.lr_schedule, self.step_schedule, self.schedule_delta)  # type: ignore[arg-type]
         critic_rate = self._critic_rate(self.learning_rate, self.critic_learning_rate)["critic_rate"]
-        self.critic_updates = CriticUpdates(self.policy, self.value_fitter, critic_rate, self.n_critic_updates, self.batch_size,
-                                            self.value_target_mixing, self.critic_time_feature, self.overlap_critic_fit,
-                                            self.batched_rollout, type(self).__name__)
+        self.critic_updates = CriticUpdates(self.policy, self.value_fitter, critic_rate, self.n_critic_updates,
+                                            self.critic_time_feature, self.overlap_critic_fit, self.batched_rollout,
+                                            type(self).__name__)
         if self.return_scaling:
             # A loaded model keeps its saved statistics (set before _setup_model runs)
             self.return_scaler = getattr(self, "return_scaler", None) or ReturnScaler()
@@ -245,8 +242,6 @@ class PolicyGradientBase(RolloutCollection):
         super().set_env(env, force_reset)
         if self.return_scaling:
             self.env = with_reward_scale(self.env)  # type: ignore[arg-type]  # set just above
-        # The new env's step limit, and a clock that starts with its episodes
-        self.episode_clock = EpisodeClock.for_env(self.env, self.critic_time_feature)  # type: ignore[arg-type]
 
     def collect_rollouts(self, env: VecEnv, callback: BaseCallback, rollout_buffer: RolloutBuffer, n_rollout_steps: int) -> bool:
         """The collector's rollout; with ``return_scaling``, at this batch's return scale, updated after it."""
@@ -267,25 +262,6 @@ class PolicyGradientBase(RolloutCollection):
         if self._learning_rate_sets_critic:
             return {"critic_rate_name": "learning_rate", "critic_rate": learning_rate}
         return {"critic_rate_name": "critic_learning_rate", "critic_rate": critic_learning_rate}
-
-    @property
-    def critic_fit(self) -> CriticFit:
-        return self.critic_updates.fit
-
-    @property
-    def overlapped_fit(self) -> OverlappedCriticFit | None:
-        """The worker that fits the critic beside the next rollout, where ``overlap_critic_fit`` asks and it is exact"""
-        return self.critic_updates.overlapped
-
-    @property
-    def critic_optimizer(self) -> th.optim.Optimizer:  # saved with the model under this name
-        return self.critic_updates.fit.optimizer
-
-    @property
-    def _schedule_progress(self) -> float:
-        """SB3's remaining progress, clipped at 0: the last batch may overshoot ``total_timesteps``, and a
-        schedule below 0 (a linear one: a negative learning rate) would step the wrong way."""
-        return max(0.0, self._current_progress_remaining)
 
     def _step_size(self) -> float:
         """:return: ``alpha_k`` of this update, from ``learning_rate`` and the step schedule"""
@@ -344,38 +320,17 @@ class PolicyGradientBase(RolloutCollection):
         self._n_updates += 1
         self._record(logs)
         # The same batch for the critic: one copy of the buffer an update, not two
-        critic_batch = self.critic_updates.batch(data, self._schedule_progress)
+        critic_batch = self._critic_batch(data)
         if not self.critic_updates.submit(critic_batch):
             self._fit_value_function(critic_batch)
-
-    def _finish_critic_fit(self) -> None:
-        """Wait for the critic fit running beside the rollout (if one is), take its result and log it."""
-        logs = self.critic_updates.finish()
-        if logs is not None:
-            self._record_critic_fit(logs)
-
-    def save(self, path: Any, exclude: Any = None, include: Any = None) -> None:
-        """SB3's ``save``, once the critic fit beside the rollout (if one runs) has ended: as a sequential fit leaves it."""
-        self._finish_critic_fit()
-        super().save(path, exclude=exclude, include=include)
-
-    def set_parameters(self, load_path_or_dict: Any, exact_match: bool = True, device: th.device | str = "auto") -> None:
-        """SB3's ``set_parameters``, after the critic fit running beside the rollout (if one is): it cannot overwrite them."""
-        self._finish_critic_fit()
-        super().set_parameters(load_path_or_dict, exact_match=exact_match, device=device)
 
     def _policy_batch(self, data: RolloutBufferSamples) -> tuple[PolicyBatch, dict[str, Any]]:
         return policy_batch(self.policy, data, self.action_space, self.normalize_advantage)
 
     def _guarded_policy_step(self, batch: PolicyBatch, finite_loss: bool) -> dict[str, Any]:
         """:meth:`_policy_step` where the loss and gradient are finite; a non-finite step restores ``theta_k``."""
-        theta_k = flat_parameters(batch.params)
-        finite = finite_loss and bool(th.isfinite(batch.gradient).all())
-        logs: dict[str, Any] = self._policy_step(batch) if finite else {"skipped": True}
-        if logs.pop("skipped", False) or not bool(th.isfinite(flat_parameters(batch.params)).all()):
-            assign_flat_parameters(batch.params, theta_k)
-            self.n_skipped_policy_steps += 1
-            logs["kl_divergence"] = 0.0  # back at theta_k
+        logs, restored = guarded_step(batch, finite_loss, self._policy_step)
+        self.n_skipped_policy_steps += restored
         if "kl_divergence" not in logs:
             with th.no_grad():
                 logs["kl_divergence"] = self._surrogate_and_kl(batch)[1]
@@ -393,29 +348,6 @@ class PolicyGradientBase(RolloutCollection):
 
     def _surrogate_and_kl(self, batch: PolicyBatch) -> tuple[float, float]:
         return surrogate_and_kl(self.policy, batch)
-
-    def _fit_value_function(self, batch: CriticBatch | None = None) -> dict[str, Any]:
-        """
-        Fit the critic to ``batch`` (the rollout buffer's by default) now, and log it; a
-        non-finite result restores it.
-
-        :return: the fit's logs
-        """
-        if batch is None:
-            batch = self.critic_updates.batch(next(self.rollout_buffer.get(batch_size=None)), self._schedule_progress)
-        return self._record_critic_fit(self.critic_updates.fit.fit_batch(batch))
-
-    def _record_critic_fit(self, logs: dict[str, Any]) -> dict[str, Any]:
-        """Log one critic fit's result under ``train/``, counting it where it was undone; :return: its logs"""
-        if logs.pop("skipped", False):
-            self.n_skipped_value_fits += 1
-        self._record_train_values(logs)
-        self.logger.record("train/skipped_value_fits", self.n_skipped_value_fits)
-        return logs
-
-    def _record_train_values(self, logs: dict[str, Any]) -> None:
-        for key, value in logs.items():
-            self.logger.record(f"train/{key}", value)
 
     def _record(self, logs: dict[str, Any]) -> None:
         self._record_train_values(logs)

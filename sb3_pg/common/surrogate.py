@@ -4,6 +4,7 @@ policy gradient (thesis eq. 2.2), and the surrogate gain and mean KL of a moved 
 that NPG's and TRPO's steps are measured by.
 """
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -13,7 +14,7 @@ from stable_baselines3.common.policies import ActorCriticPolicy
 from stable_baselines3.common.type_aliases import PyTorchObs, RolloutBufferSamples
 from torch import nn
 
-from sb3_pg.common.flat import flat_grad
+from sb3_pg.common.flat import assign_flat_parameters, flat_grad, flat_parameters
 from sb3_pg.common.policy_parts import actor_parameters, distribution_inputs, held_distribution, kl_per_state, torch_distribution
 
 
@@ -85,3 +86,26 @@ def surrogate_and_kl(policy: ActorCriticPolicy, batch: PolicyBatch) -> tuple[flo
     gain = ((ratio - 1.0) * batch.advantages).mean()
     kl = kl_per_state(batch.old_distribution, held_distribution(distribution)).mean()
     return gain.item(), kl.item()
+
+
+def guarded_step(
+    batch: PolicyBatch, finite_loss: bool, step: Callable[[PolicyBatch], dict[str, Any]]
+) -> tuple[dict[str, Any], bool]:
+    """
+    A policy step that never leaves the actor corrupted.
+
+    :param batch: The iteration's data and gradient, at ``theta_k``
+    :param finite_loss: Whether the batch's loss was finite
+    :param step: The step; its logs' ``"skipped": True`` asks for ``theta_k`` back
+    :return: the step's logs (``kl_divergence`` 0 where ``theta_k`` was restored), and whether it was:
+        where the loss or the gradient is not finite (the step is not taken), the step asked, or
+        the parameters it left are not finite
+    """
+    theta_k = flat_parameters(batch.params)
+    finite = finite_loss and bool(th.isfinite(batch.gradient).all())
+    logs: dict[str, Any] = step(batch) if finite else {"skipped": True}
+    if logs.pop("skipped", False) or not bool(th.isfinite(flat_parameters(batch.params)).all()):
+        assign_flat_parameters(batch.params, theta_k)
+        logs["kl_divergence"] = 0.0  # back at theta_k
+        return logs, True
+    return logs, False
