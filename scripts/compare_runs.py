@@ -14,16 +14,15 @@ import argparse
 import math
 from pathlib import Path
 
-from sb3_pg.experiments.progress import series
 from sb3_pg.experiments.statistics import comparison, format_interval, iqm_text
-from sb3_pg.experiments.summaries import collect_all
+from sb3_pg.experiments.summaries import final_return, runs_of
 
 
-def runs_of(out: Path, label: str) -> list[dict]:
-    found = [runs for (run_label, _), runs in collect_all(out, None).items() if run_label == label]
+def recorded_runs(out: Path, label: str) -> list[dict]:
+    found = runs_of(out, label)
     if not found:
         raise SystemExit(f"no records of {label!r} under {out}")
-    return found[0]
+    return found
 
 
 def main() -> None:
@@ -33,8 +32,8 @@ def main() -> None:
     parser.add_argument("second_folder", type=Path)
     parser.add_argument("second")
     args = parser.parse_args()
-    first, second = runs_of(args.first_folder, args.first), runs_of(args.second_folder, args.second)
-    measures = {"final AverageReturn": lambda r: float(series(r["progress"], "rollout/ep_rew_mean")[-1]),
+    first, second = recorded_runs(args.first_folder, args.first), recorded_runs(args.second_folder, args.second)
+    measures = {"final AverageReturn": final_return,
                 "evaluation": lambda r: r["evaluation"]["mean_return"] if "evaluation" in r else math.nan}
     for name, measure in measures.items():
         a, b = [measure(r) for r in first], [measure(r) for r in second]

@@ -20,18 +20,15 @@ from pathlib import Path
 
 import numpy as np
 
+from sb3_pg.envs.masked import register_masked_envs
 from sb3_pg.experiments.progress import series
-from sb3_pg.experiments.specs import parse_spec
 from sb3_pg.experiments.statistics import comparison, format_interval, iqm_text
-from sb3_pg.experiments.summaries import collect
+from sb3_pg.experiments.summaries import final_return, reached_threshold, runs_of, solved_threshold
 
 OUT = Path(__file__).resolve().parent.parent / "docs" / "benchmarks" / "masking"
 SEEDS = [0, 1, 2, 3, 4]
-#: AverageReturn that counts as solved: 90 of the 100 steps right; TicTacToe: +0.5 a game
-#: AverageReturn that counts as solved: 90 of the 100 steps right; TicTacToe: +0.5 a game; Knapsack:
-#: 95% of the greedy packing's value
-THRESHOLDS = {"TicTacToe-v0": 0.5, "Knapsack-v0": 0.95, "InvalidActionDiscrete-v0": 90.0,
-              "InvalidActionMultiDiscrete-v0": 90.0}
+#: The tasks, in table order (each one's threshold is its env spec's, set where sb3-pg registers it)
+TASKS = ["TicTacToe-v0", "Knapsack-v0", "InvalidActionDiscrete-v0", "InvalidActionMultiDiscrete-v0"]
 #: Spec (``{}``: the env) and name, in table order; the last two only where they ran
 ALGOS = {"sb3pg_trpo_mask:{}": "MaskableTRPO", "sb3pg_npg_mask:{}": "MaskableNPG", "sb3pg_vpg_mask:{}": "MaskableVanillaPG",
          "ppo_mask:{}": "MaskablePPO (sb3-contrib)", "sb3pg_trpo:{}": "TRPO, unmasked",
@@ -41,17 +38,12 @@ HARDER = ("TicTacToe-v0", "Knapsack-v0")
 
 
 def runs(template: str, env: str) -> list[dict]:
-    spec = template.format(env)
-    return collect(OUT, [parse_spec(spec)], SEEDS).get((spec, env), [])
-
-
-def final_return(run: dict) -> float:
-    return float(series(run["progress"], "rollout/ep_rew_mean")[-1])
+    return runs_of(OUT, template.format(env), SEEDS)
 
 
 def steps_to_threshold(run: dict, threshold: float) -> float:
-    """:return: the timesteps at the first iteration whose AverageReturn reached ``threshold`` (``nan``: never)"""
-    reached = np.flatnonzero(series(run["progress"], "rollout/ep_rew_mean") >= threshold)
+    """:return: the timesteps at the first iteration whose AverageReturn passed ``threshold`` (``nan``: never)"""
+    reached = np.flatnonzero(reached_threshold(series(run["progress"], "rollout/ep_rew_mean"), threshold))
     return float(series(run["progress"], "time/total_timesteps")[reached[0]]) if len(reached) else math.nan
 
 
@@ -67,7 +59,8 @@ def mean_se(values: list[float]) -> tuple[float, float]:
 
 
 def table(env: str) -> None:
-    threshold = THRESHOLDS[env]
+    threshold = solved_threshold(env)
+    assert threshold is not None, env
     print(f"\n**{env}** (threshold {threshold:g})\n")
     print("| algorithm | seeds | final AverageReturn: mean +- SE | IQM [95% CI] | deterministic evaluation: mean "
           f"| timesteps to {threshold:g}: median (seeds) | FPS | invalid actions sent |")
@@ -92,7 +85,7 @@ def table(env: str) -> None:
 def targets() -> None:
     print("\n| task, configuration | MaskableTRPO - MaskablePPO, final return | combined SE | within one SE or above |")
     print("|---|---|---|---|")
-    for env in THRESHOLDS:
+    for env in TASKS:
         theirs = [final_return(r) for r in runs("ppo_mask:{}", env)]
         for template in ("sb3pg_trpo_mask:{}", "sb3pg_trpo_mask:{}+n_steps=512", "sb3pg_trpo_mask:{}+target_kl=0.05"):
             ours = [final_return(r) for r in runs(template, env)]
@@ -110,8 +103,9 @@ def targets() -> None:
 
 
 def main() -> None:
+    register_masked_envs()  # their specs hold the thresholds
     print("# Invalid-action masking: the tables of docs/benchmarks.md")
-    for env in THRESHOLDS:
+    for env in TASKS:
         table(env)
     targets()
 

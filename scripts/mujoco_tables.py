@@ -26,23 +26,22 @@ import argparse
 import contextlib
 import io
 import json
-import warnings
 from pathlib import Path
 
 import numpy as np
 
 from sb3_pg.experiments.progress import series
-from sb3_pg.experiments.specs import parse_spec
 from sb3_pg.experiments.statistics import (
     AGGREGATE_NAMES,
     aggregate_estimates,
+    best_point_of_mean_curve,
     format_interval,
     iqm_text,
     normalized,
     performance_profiles,
 )
 from sb3_pg.experiments.statistics import comparison as comparison_of
-from sb3_pg.experiments.summaries import collect
+from sb3_pg.experiments.summaries import final_return, runs_of
 
 OUT = Path(__file__).resolve().parent.parent / "docs" / "benchmarks" / "mujoco"
 ENVS = ["HalfCheetah-v5", "Hopper-v5", "Walker2d-v5", "Ant-v5"]
@@ -77,12 +76,7 @@ RANDOM_EPISODES = 100
 
 
 def runs(template: str, env: str) -> dict[int, dict]:
-    found = collect(OUT, [parse_spec(template.format(env))], SEEDS)
-    return {r["seed"]: r for r in found.get((template.format(env), env), [])}
-
-
-def final_return(run: dict) -> float:
-    return float(series(run["progress"], "rollout/ep_rew_mean")[-1])
+    return {r["seed"]: r for r in runs_of(OUT, template.format(env), SEEDS)}
 
 
 def evaluation(run: dict) -> float:
@@ -104,22 +98,6 @@ def comparison(first: str, second: str, envs: list[str]) -> None:
             c = comparison_of(a, b)
             cells = [iqm_text(a, 0), iqm_text(b, 0), format_interval(c["p"], c["low"], c["high"], 2), c["verdict"]]
             print(f"| {env} ({len(seeds)} seeds) | {name} | " + " | ".join(cells) + " |")
-
-
-def best_point_of_mean_curve(found: list[dict], end: float = 1_000_000, points: int = 200) -> float:
-    """
-    Tianshou's published metric on our curves: the seeds' AverageReturn interpolated onto a grid of
-    timesteps up to ``end``, averaged over the seeds, and the highest point of that mean curve
-    """
-    grid = np.linspace(0, end, points + 1)[1:]
-    curves = []
-    for run in found:
-        x, y = series(run["progress"], "time/total_timesteps"), series(run["progress"], "rollout/ep_rew_mean")
-        ok = ~np.isnan(y)
-        curves.append(np.interp(grid, x[ok], y[ok], left=np.nan))
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)  # grid points before any seed's first episode
-        return float(np.nanmax(np.nanmean(np.array(curves), axis=0)))
 
 
 def suite() -> None:

@@ -439,15 +439,26 @@ def test_normalised_aggregates_and_profiles_against_hand_counts():
 
 
 def test_best_point_of_the_mean_curve_is_tianshous_metric_on_our_curves():
-    import importlib.util
-    from pathlib import Path
+    from sb3_pg.experiments.statistics import best_point_of_mean_curve
 
-    path = Path(__file__).resolve().parent.parent / "scripts" / "mujoco_tables.py"
-    spec = importlib.util.spec_from_file_location("mujoco_tables", path)
-    tables = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(tables)
     # Two seeds on the same 1000-step grid: one rises then falls, the other rises; their mean peaks at 600 steps
     up_down = _run("a", "X", 0, [0, 10, 20, 30, 40, 50, 60, 50, 40, 30], steps_per_iteration=100)
     rising = _run("a", "X", 1, [0, 2, 4, 6, 8, 10, 12, 14, 16, 18], steps_per_iteration=100)
     mean = (np.array([0, 10, 20, 30, 40, 50, 60, 50, 40, 30]) + np.array([0, 2, 4, 6, 8, 10, 12, 14, 16, 18])) / 2
-    assert tables.best_point_of_mean_curve([up_down, rising], end=1000, points=10) == pytest.approx(mean.max())
+    assert best_point_of_mean_curve([up_down, rising], end=1000, points=10) == pytest.approx(mean.max())
+
+
+def test_solved_is_one_rule_above_the_env_specs_threshold(tmp_path):
+    # The thesis's rule, "greater than", in every table: exactly at the threshold is not solved
+    from sb3_pg.envs.masked import REWARD_THRESHOLDS, register_masked_envs
+    from sb3_pg.experiments.summaries import reached_threshold, solved_threshold
+
+    assert reached_threshold(np.array([0.4, 0.5, 0.51]), 0.5).tolist() == [False, False, True]
+    register_masked_envs()
+    assert {env: solved_threshold(env) for env in REWARD_THRESHOLDS} == REWARD_THRESHOLDS
+    assert solved_threshold("CartPole-v0") == 195.0 and solved_threshold("CartPole-v1") == 475.0
+    # The summary counts a run at exactly 195 as not solved, one above as solved
+    runs = {("flat", "CartPole-v0"): [_run("flat", "CartPole-v0", 0, [100.0, 195.0, 195.0])],
+            ("above", "CartPole-v0"): [_run("above", "CartPole-v0", 0, [100.0, 195.0, 195.5])]}
+    rows = {row["label"]: row for row in summarize(tmp_path, runs)}
+    assert rows["flat"]["solved_fraction"] == 0.0 and rows["above"]["solved_fraction"] == 1.0

@@ -24,6 +24,10 @@ from sb3_pg.envs.invalid_actions import InvalidActionCounter
 
 #: The ids :func:`register_masked_envs` registers
 MASKED_TASKS = ("InvalidActionDiscrete-v0", "InvalidActionMultiDiscrete-v0", "TicTacToe-v0", "Knapsack-v0")
+#: AverageReturn above which a task counts as solved (its spec's ``reward_threshold``): 90 of the
+#: 100 steps right; TicTacToe: more than +0.5 a game; Knapsack: more than 95% of the greedy packing's value
+REWARD_THRESHOLDS = {"InvalidActionDiscrete-v0": 90.0, "InvalidActionMultiDiscrete-v0": 90.0, "TicTacToe-v0": 0.5,
+                     "Knapsack-v0": 0.95}
 #: Rows, columns and diagonals of the 3x3 board
 LINES = [(0, 1, 2), (3, 4, 5), (6, 7, 8), (0, 3, 6), (1, 4, 7), (2, 5, 8), (0, 4, 8), (2, 4, 6)]
 
@@ -191,4 +195,4 @@ def register_masked_envs() -> None:
     }
     for env_id, entry_point in entries.items():
         if env_id not in gym.registry:
-            gym.register(env_id, entry_point=entry_point)
+            gym.register(env_id, entry_point=entry_point, reward_threshold=REWARD_THRESHOLDS[env_id])

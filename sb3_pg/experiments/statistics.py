@@ -21,6 +21,8 @@ from typing import Any
 
 import numpy as np
 
+from sb3_pg.experiments.progress import series
+
 #: Bootstrap resamples per interval (rliable's default for performance profiles)
 BOOTSTRAP_REPS = 2000
 CONFIDENCE = 0.95
@@ -165,3 +167,24 @@ def performance_profiles(score_dict: dict[str, np.ndarray], taus: np.ndarray) ->
 
 
 AGGREGATE_NAMES = ["Median", "IQM", "Mean", "Optimality Gap"]
+
+
+def best_point_of_mean_curve(found: list[dict], end: float = 1_000_000, points: int = 200) -> float:
+    """
+    Tianshou's published metric on our curves: the seeds' AverageReturn interpolated onto a grid of
+    timesteps up to ``end``, averaged over the seeds, and the highest point of that mean curve.
+
+    :param found: The runs (each with its ``progress`` columns)
+    :param end: The last timestep of the grid
+    :param points: Grid points in ``(0, end]``
+    :return: the highest point of the mean curve
+    """
+    grid = np.linspace(0, end, points + 1)[1:]
+    curves = []
+    for run in found:
+        x, y = series(run["progress"], "time/total_timesteps"), series(run["progress"], "rollout/ep_rew_mean")
+        ok = ~np.isnan(y)
+        curves.append(np.interp(grid, x[ok], y[ok], left=np.nan))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # grid points before any seed's first episode
+        return float(np.nanmax(np.nanmean(np.array(curves), axis=0)))

@@ -16,7 +16,7 @@ import numpy as np
 from sb3_pg.experiments import records as run_records
 from sb3_pg.experiments import statistics
 from sb3_pg.experiments.progress import kl_key, progress_path, read_progress, series
-from sb3_pg.experiments.specs import Spec, run_folder
+from sb3_pg.experiments.specs import Spec, parse_spec, run_folder
 
 # Solved thresholds: mean return over 100 consecutive episodes (the thesis's; else the env
 # spec's reward_threshold; else none)
@@ -28,6 +28,16 @@ THESIS_THRESHOLDS = {"CartPole-v0": 195.0, "MountainCarContinuous-v0": 90.0, "Lu
 OUR_THRESHOLDS = {"Walker2d-v5": 3000.0}
 
 
+def reached_threshold(average_returns: np.ndarray, threshold: float) -> np.ndarray:
+    """
+    The one "solved" rule of every table: an AverageReturn (the mean over the last 100 episodes)
+    *greater than* the threshold (the thesis: "the average return ... is greater than a given threshold").
+
+    :return: for each iteration, whether its AverageReturn is above ``threshold``
+    """
+    return np.asarray(average_returns) > threshold
+
+
 def solved_threshold(env_id: str) -> float | None:
     """:return: the return over 100 episodes that counts as solved, or ``None``"""
     if env_id in THESIS_THRESHOLDS:
@@ -37,6 +47,27 @@ def solved_threshold(env_id: str) -> float | None:
     import gymnasium as gym
 
     return gym.spec(env_id).reward_threshold
+
+
+def final_return(run: dict) -> float:
+    """:return: a run's final AverageReturn: the mean return of its last 100 training episodes at its end"""
+    return float(series(run["progress"], "rollout/ep_rew_mean")[-1])
+
+
+def runs_of(out: Path, spec_text: str, seeds: list[int] | None = None) -> list[dict]:
+    """
+    :param out: A benchmark folder
+    :param spec_text: One configuration, as given to ``--runs``
+    :param seeds: The seeds to read (each from its record, or its finished working folder); ``None``:
+        every recorded seed
+    :return: the configuration's finished runs under ``out`` (as :func:`collect` gives them), by seed
+    """
+    spec = parse_spec(spec_text)
+    if seeds is None:
+        found = collect_all(out, None).get((spec.label, spec.env), [])
+    else:
+        found = collect(out, [spec], seeds).get((spec.label, spec.env), [])
+    return sorted(found, key=lambda run: run["seed"])
 
 
 def collect(out: Path, specs: list[Spec], seeds: list[int]) -> dict[tuple[str, str], list[dict]]:
@@ -95,8 +126,9 @@ def summarize(out: Path, runs: dict[tuple[str, str], list[dict]], compare: list[
         finals, reached, reached_iteration = [], [], []
         for result in results:
             average_return = series(result["progress"], "rollout/ep_rew_mean")
-            finals.append(float(average_return[-1]))
-            above = np.flatnonzero(average_return > threshold) if threshold is not None else np.array([], dtype=int)
+            finals.append(final_return(result))
+            passed = reached_threshold(average_return, threshold) if threshold is not None else np.zeros(0, dtype=bool)
+            above = np.flatnonzero(passed)
             reached.append(series(result["progress"], "time/total_timesteps")[above[0]] if len(above) else math.nan)
             reached_iteration.append(int(above[0]) + 1 if len(above) else None)
         evaluations = [r["evaluation"]["mean_return"] if "evaluation" in r else math.nan for r in results]
@@ -160,7 +192,7 @@ def comparison_lines(out: Path, runs: dict[tuple[str, str], list[dict]], compare
         for env in sorted({env for label, env in runs if label == first} & {env for label, env in runs if label == second}):
             a, b = runs[(first, env)], runs[(second, env)]
             row: dict[str, Any] = dict(first=first, second=second, env=env, seeds_first=len(a), seeds_second=len(b))
-            for measure, values in (("final", lambda r: series(r["progress"], "rollout/ep_rew_mean")[-1]),
+            for measure, values in (("final", final_return),
                                     ("eval", lambda r: r["evaluation"]["mean_return"] if "evaluation" in r else math.nan)):
                 c = statistics.comparison([values(r) for r in a], [values(r) for r in b])
                 row.update({f"{measure}_p_improvement": c["p"], f"{measure}_low": c["low"], f"{measure}_high": c["high"],
