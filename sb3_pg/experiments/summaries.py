@@ -158,7 +158,7 @@ def summarize(out: Path, runs: dict[tuple[str, str], list[dict]], compare: list[
     lines = [f"# Benchmark summary: {out.name}", "",
              "Final AverageReturn: the mean return of the last 100 training episodes at the end of each run. "
              "IQM and mean over the runs with 95% stratified-bootstrap confidence intervals (rliable; "
-             "`sb3_pg.zoo.statistics`).", "",
+             "`sb3_pg.experiments.statistics`).", "",
              "| configuration | env | seeds | final AverageReturn: IQM [95% CI] | mean [95% CI] | per seed | solved (threshold) "
              "| timesteps to solve (mean of solved) | timesteps | wall time per run (s) | FPS "
              "| mean KL per update (as logged; sb3-contrib: per action dimension) "
