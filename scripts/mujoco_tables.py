@@ -36,9 +36,11 @@ from sb3_pg.experiments.statistics import (
     aggregate_estimates,
     best_point_of_mean_curve,
     format_interval,
+    interval_estimates,
     iqm_text,
     normalized,
     performance_profiles,
+    timesteps_to_reach,
 )
 from sb3_pg.experiments.statistics import comparison as comparison_of
 from sb3_pg.experiments.summaries import final_return, runs_of
@@ -73,6 +75,10 @@ SUITE = ["HalfCheetah-v5", "Hopper-v5", "Walker2d-v5", "Ant-v5", "Swimmer-v5", "
 #: sb3-contrib's published TRPO scores (its docs' results table), the normalisation's 1
 REFERENCE = {"HalfCheetah-v5": 1803.0, "Hopper-v5": 3372.0, "Walker2d-v5": 4502.0, "Ant-v5": 3554.0}
 RANDOM_EPISODES = 100
+#: Issue 35: K-FAC's natural gradient, in TRPO (fisher='kfac', our default entry otherwise) and as ACKTR
+KFAC_TRPO = "sb3pg_trpo:{}+fisher='kfac'"
+ACKTR = "sb3pg_acktr:{}"
+NAMES.update({KFAC_TRPO: "ours TRPO, fisher='kfac'", ACKTR: "ours ACKTR"})
 
 
 def runs(template: str, env: str) -> dict[int, dict]:
@@ -135,6 +141,50 @@ def suite() -> None:
         cells += ([f"{best_point_of_mean_curve(list(theirs.values())):.0f}", mean_evaluation(theirs)] if theirs
                   else ["-", "-"])
         print(f"| {env} | " + " | ".join(cells) + f" | {f'{published:.0f}' if published else '-'} |")
+
+
+def kfac() -> None:
+    """
+    Issue 35's tables: on each task, our TRPO (conjugate gradient) against K-FAC in TRPO and ACKTR
+    (the final AverageReturn, IQM with its CI, and P(K-FAC > CG) with the verdict); Tianshou's
+    published TRPO number beside the best point of each mean curve; the timesteps each takes to reach
+    our CG TRPO's final IQM (its IQM curve over the seeds: the first of 200 points).
+    """
+    print("| task | seeds: CG / K-FAC TRPO / ACKTR | TRPO (CG) | TRPO fisher='kfac' | P(K-FAC TRPO > CG) [95% CI] | verdict "
+          "| ACKTR | P(ACKTR > CG) [95% CI] | verdict |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    rows = []
+    for env in SUITE:
+        cg, kfac_trpo, acktr = runs(OURS, env), runs(KFAC_TRPO, env), runs(ACKTR, env)
+        if not (kfac_trpo or acktr):
+            continue
+        a, b, c = ([final_return(r) for r in found.values()] for found in (cg, kfac_trpo, acktr))
+        cells = [f"{len(a)} / {len(b) or '-'} / {len(c) or '-'}", iqm_text(a, 0)]
+        for other in (b, c):
+            if not other:
+                cells += ["-", "-", "-"]
+                continue
+            versus = comparison_of(other, a)
+            cells += [iqm_text(other, 0), format_interval(versus["p"], versus["low"], versus["high"], 2), versus["verdict"]]
+        print(f"| {env} | " + " | ".join(cells) + " |")
+        rows.append((env, cg, kfac_trpo, acktr, interval_of(a) if a else np.nan))
+    print()
+    print("| task | Tianshou's published TRPO | best point of the mean curve: TRPO (CG) | TRPO fisher='kfac' | ACKTR "
+          "| timesteps to TRPO (CG)'s final IQM: TRPO (CG) | TRPO fisher='kfac' | ACKTR |")
+    print("|---|---|---|---|---|---|---|---|")
+    for env, cg, kfac_trpo, acktr, target in rows:
+        best = [f"{best_point_of_mean_curve(list(found.values())):.0f}" if found else "-" for found in (cg, kfac_trpo, acktr)]
+        reach = []
+        for found in (cg, kfac_trpo, acktr):
+            steps = timesteps_to_reach(list(found.values()), target) if found else np.nan
+            reach.append("-" if not found else "not within 1M" if np.isnan(steps) else f"{steps / 1000:.0f}k")
+        published = TIANSHOU_PUBLISHED.get(env)
+        print(f"| {env} | {f'{published:.0f}' if published else '-'} | " + " | ".join(best + reach) + " |")
+
+
+def interval_of(values: list[float]) -> float:
+    """:return: the runs' final IQM (the target the timesteps are counted to)"""
+    return float(interval_estimates(values)["iqm"])
 
 
 def mean_evaluation(found: dict[int, dict]) -> str:
@@ -321,7 +371,11 @@ def write_suite_tables(markdown: Path) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--docs", type=Path, help="write the suite tables into this markdown file, between its markers")
+    parser.add_argument("--kfac", action="store_true", help="print only issue 35's K-FAC tables")
     args = parser.parse_args()
+    if args.kfac:
+        kfac()
+        return
     if args.docs is not None:
         write_suite_tables(args.docs)
         return

@@ -169,6 +169,23 @@ def performance_profiles(score_dict: dict[str, np.ndarray], taus: np.ndarray) ->
 AGGREGATE_NAMES = ["Median", "IQM", "Mean", "Optimality Gap"]
 
 
+def curves_on_grid(found: list[dict], end: float = 1_000_000, points: int = 200) -> tuple[np.ndarray, np.ndarray]:
+    """
+    :param found: The runs (each with its ``progress`` columns)
+    :param end: The last timestep of the grid
+    :param points: Grid points in ``(0, end]``
+    :return: the grid, and each run's AverageReturn interpolated onto it (runs x points; ``nan``
+        before a run's first episode ended)
+    """
+    grid = np.linspace(0, end, points + 1)[1:]
+    curves = []
+    for run in found:
+        x, y = series(run["progress"], "time/total_timesteps"), series(run["progress"], "rollout/ep_rew_mean")
+        ok = ~np.isnan(y)
+        curves.append(np.interp(grid, x[ok], y[ok], left=np.nan))
+    return grid, np.array(curves)
+
+
 def best_point_of_mean_curve(found: list[dict], end: float = 1_000_000, points: int = 200) -> float:
     """
     Tianshou's published metric on our curves: the seeds' AverageReturn interpolated onto a grid of
@@ -179,12 +196,28 @@ def best_point_of_mean_curve(found: list[dict], end: float = 1_000_000, points: 
     :param points: Grid points in ``(0, end]``
     :return: the highest point of the mean curve
     """
-    grid = np.linspace(0, end, points + 1)[1:]
-    curves = []
-    for run in found:
-        x, y = series(run["progress"], "time/total_timesteps"), series(run["progress"], "rollout/ep_rew_mean")
-        ok = ~np.isnan(y)
-        curves.append(np.interp(grid, x[ok], y[ok], left=np.nan))
+    _, curves = curves_on_grid(found, end, points)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # grid points before any seed's first episode
-        return float(np.nanmax(np.nanmean(np.array(curves), axis=0)))
+        return float(np.nanmax(np.nanmean(curves, axis=0)))
+
+
+def timesteps_to_reach(found: list[dict], target: float, end: float = 1_000_000, points: int = 200) -> float:
+    """
+    :param found: The runs (each with its ``progress`` columns)
+    :param target: A return, e.g. another configuration's final IQM
+    :param end: The last timestep of the grid
+    :param points: Grid points in ``(0, end]``
+    :return: the first grid timestep at which the IQM over the runs of their interpolated AverageReturn
+        reaches ``target`` (``nan``: never within ``end``; with fewer than 4 runs the IQM is their mean)
+    """
+    grid, curves = curves_on_grid(found, end, points)
+    reached = [step for step, column in zip(grid, curves.T, strict=True)
+               if not np.isnan(column).any() and _iqm_of(column) >= target]
+    return float(reached[0]) if reached else float("nan")
+
+
+def _iqm_of(values: np.ndarray) -> float:
+    # The interquartile mean as rliable computes it (the mean of the middle half; of all, below 4 values)
+    _, metrics = _rliable()
+    return float(metrics.aggregate_iqm(values.reshape(-1, 1)))
