@@ -448,6 +448,20 @@ def test_best_point_of_the_mean_curve_is_tianshous_metric_on_our_curves():
     assert best_point_of_mean_curve([up_down, rising], end=1000, points=10) == pytest.approx(mean.max())
 
 
+def test_timesteps_to_reach_a_target_is_the_first_point_of_the_iqm_curve():
+    from sb3_pg.experiments.statistics import timesteps_to_reach
+
+    # Four seeds on a 1000-step grid (100 steps an iteration): the IQM of four is the mean of the middle two
+    curves = [[0, 10, 20, 30, 40, 50, 60, 70, 80, 90], [0, 0, 0, 0, 0, 0, 0, 0, 0, 0],
+              [5, 15, 25, 35, 45, 55, 65, 75, 85, 95], [100, 100, 100, 100, 100, 100, 100, 100, 100, 100]]
+    found = [_run("a", "X", seed, returns, steps_per_iteration=100) for seed, returns in enumerate(curves)]
+    middle = np.sort(np.array(curves, dtype=float), axis=0)[1:3].mean(axis=0)  # the IQM at each point, by hand
+    target = 40.0
+    expected = 100 * (int(np.flatnonzero(middle >= target)[0]) + 1)
+    assert timesteps_to_reach(found, target, end=1000, points=10) == expected == 500  # 42.5 at the fifth point
+    assert np.isnan(timesteps_to_reach(found, 1000.0, end=1000, points=10))
+
+
 def test_solved_is_one_rule_above_the_env_specs_threshold(tmp_path):
     # The thesis's rule, "greater than", in every table: exactly at the threshold is not solved
     from sb3_pg.envs.masked import REWARD_THRESHOLDS, register_masked_envs
