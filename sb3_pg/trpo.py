@@ -31,7 +31,8 @@ class TRPO(NPG):
     :param policy: The policy model to use (MlpPolicy, CnnPolicy, MultiInputPolicy, ...)
     :param env: The environment to learn from (if registered in Gym, can be str)
     :param learning_rate: Learning rate of the Adam critic fit (``value_fitter="adam"``), float or
-        schedule, as in sb3-contrib's TRPO, whose policy step has no learning rate; ``None``: 1e-3.
+        schedule, as in sb3-contrib's TRPO, whose policy step has no learning rate; ``None``: 1e-3
+        (with ``value_fitter="kfac"``: the K-FAC fit's largest step ``eta_max``; ``None``: 1).
         The default L-BFGS fit takes none (its strong-Wolfe line search chooses each step): giving
         one with ``value_fitter="lbfgs"`` is a ``ValueError`` that says to set ``value_fitter="adam"``
     :param n_steps: Number of steps to run for each environment per update; the batch is
@@ -71,11 +72,16 @@ class TRPO(NPG):
         0.5 for TRPO); exclusive with ``sub_sampling_factor``
     :param value_target: The critic's regression target: ``"discounted_return"`` (the thesis's
         ``R^gamma``, bootstrapped at cut trajectories) or ``"lambda_return"`` (SB3's TD(lambda))
-    :param value_fitter: ``"lbfgs"``: L-BFGS on the full batch (the thesis), or ``"adam"``:
-        Adam over minibatches (as sb3-contrib's TRPO)
-    :param n_critic_updates: L-BFGS iterations (thesis: at most 10), or Adam epochs
+    :param value_fitter: ``"lbfgs"``: L-BFGS on the full batch (the thesis), ``"adam"``:
+        Adam over minibatches (as sb3-contrib's TRPO), or ``"kfac"``: natural-gradient steps on the
+        full batch with K-FAC's factors of the critic's Gauss-Newton matrix, inside the critic's own
+        trust region ``critic_target_kl`` (ACKTR's critic; :mod:`sb3_pg.common.kfac_critic`)
+    :param n_critic_updates: L-BFGS iterations (thesis: at most 10), Adam epochs, or K-FAC steps
     :param value_target_mixing: Fit the critic to ``(1 - m) * target + m * V_old`` (the predictions
         the advantages used) instead of the target: a damped fit; the thesis's code used 0.1
+    :param critic_target_kl: The trust region of each K-FAC critic step (``value_fitter="kfac"``):
+        the KL between the unit-variance Gaussians of the values before and after it,
+        ``0.5 E[(v' - v)^2]``, under K-FAC's quadratic model
     :param batch_size: Minibatch size of the Adam value fit
     :param use_sde: Whether to use generalized State Dependent Exploration (gSDE)
     :param sde_sample_freq: Sample a new noise matrix every n steps when using gSDE
@@ -150,6 +156,7 @@ class TRPO(NPG):
         value_fitter: str = "lbfgs",
         n_critic_updates: int = 10,
         value_target_mixing: float = 0.0,
+        critic_target_kl: float = 0.01,
         batch_size: int = 128,
         use_sde: bool = False,
         sde_sample_freq: int = -1,
@@ -198,6 +205,7 @@ class TRPO(NPG):
             value_fitter=value_fitter,
             n_critic_updates=n_critic_updates,
             value_target_mixing=value_target_mixing,
+            critic_target_kl=critic_target_kl,
             batch_size=batch_size,
             use_sde=use_sde,
             sde_sample_freq=sde_sample_freq,

@@ -42,14 +42,20 @@ class VanillaPG(PolicyGradientBase):
     :param max_grad_norm: If set, clip the policy gradient to this norm (not in the thesis)
     :param value_target: The critic's regression target: ``"discounted_return"`` (the thesis's
         ``R^gamma``, bootstrapped at cut trajectories) or ``"lambda_return"`` (SB3's TD(lambda))
-    :param value_fitter: ``"lbfgs"``: L-BFGS on the full batch (the thesis), or ``"adam"``:
-        Adam over minibatches (as sb3-contrib's TRPO)
-    :param critic_learning_rate: Learning rate of the Adam critic fit (``value_fitter="adam"``),
-        float or schedule; ``None``: 1e-3. The L-BFGS fit takes none (its strong-Wolfe line
+    :param value_fitter: ``"lbfgs"``: L-BFGS on the full batch (the thesis), ``"adam"``:
+        Adam over minibatches (as sb3-contrib's TRPO), or ``"kfac"``: natural-gradient steps on the
+        full batch with K-FAC's factors of the critic's Gauss-Newton matrix, inside the critic's own
+        trust region ``critic_target_kl`` (ACKTR's critic; :mod:`sb3_pg.common.kfac_critic`)
+    :param critic_learning_rate: Learning rate of the Adam critic fit (``value_fitter="adam"``;
+        ``None``: 1e-3) or the K-FAC fit's largest step ``eta_max`` (``value_fitter="kfac"``;
+        ``None``: 1), float or schedule. The L-BFGS fit takes none (its strong-Wolfe line
         search chooses each step): giving one with ``value_fitter="lbfgs"`` is a ``ValueError``
-    :param n_critic_updates: L-BFGS iterations (thesis: at most 10), or Adam epochs
+    :param n_critic_updates: L-BFGS iterations (thesis: at most 10), Adam epochs, or K-FAC steps
     :param value_target_mixing: Fit the critic to ``(1 - m) * target + m * V_old`` (the predictions
         the advantages used) instead of the target: a damped fit; the thesis's code used 0.1
+    :param critic_target_kl: The trust region of each K-FAC critic step (``value_fitter="kfac"``):
+        the KL between the unit-variance Gaussians of the values before and after it,
+        ``0.5 E[(v' - v)^2]``, under K-FAC's quadratic model
     :param batch_size: Minibatch size of the Adam value fit
     :param step_schedule: ``"constant"`` or ``"harmonic"``: ``alpha_k = alpha_0 / (floor(k / delta) + 1)``
     :param schedule_delta: ``delta`` of the harmonic schedule
@@ -110,6 +116,7 @@ class VanillaPG(PolicyGradientBase):
         critic_learning_rate: float | Schedule | None = None,
         n_critic_updates: int = 10,
         value_target_mixing: float = 0.0,
+        critic_target_kl: float = 0.01,
         batch_size: int = 128,
         step_schedule: str = "constant",
         schedule_delta: int = 1,
@@ -148,6 +155,7 @@ class VanillaPG(PolicyGradientBase):
             critic_learning_rate=critic_learning_rate,
             n_critic_updates=n_critic_updates,
             value_target_mixing=value_target_mixing,
+            critic_target_kl=critic_target_kl,
             batch_size=batch_size,
             step_schedule=step_schedule,
             schedule_delta=schedule_delta,

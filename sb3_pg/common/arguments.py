@@ -18,7 +18,7 @@ from gymnasium import spaces
 
 from sb3_pg.common.buffers import VALUE_TARGETS, ValueTargetMixin
 
-VALUE_FITTERS = ("lbfgs", "adam")
+VALUE_FITTERS = ("lbfgs", "adam", "kfac")
 SUPPORTED_ACTION_SPACES = (spaces.Box, spaces.Discrete, spaces.MultiDiscrete, spaces.MultiBinary)
 STEP_SCHEDULES = ("constant", "harmonic")
 #: How NPG and TRPO get the natural direction: conjugate gradient on the exact Fisher, or K-FAC's
@@ -133,12 +133,13 @@ OPTION_RULES: tuple[OptionRule, ...] = (
                "PGDictRolloutBuffer or their maskable variants), got {rollout_buffer_class.__name__}",
                lambda a: {"needs_buffer": "critic_time_feature=True" if a["critic_time_feature"]
                           else "value_target='discounted_return'"}),
-    OptionRule("a critic learning rate", "value_fitter='adam'",
+    OptionRule("a critic learning rate", "value_fitter='adam' or 'kfac'",
                ("critic_rate", "critic_rate_name", "value_fitter"),
-               lambda a: a["critic_rate"] is not None, lambda a: a["value_fitter"] == "adam",
-               "{critic_rate_name}={critic_rate!r} is the learning rate of the Adam critic fit, but value_fitter='lbfgs': "
-               "L-BFGS takes no learning rate (its strong-Wolfe line search chooses each step). Set value_fitter='adam' to "
-               "fit the critic with this {critic_rate_name}, or leave {critic_rate_name} unset"),
+               lambda a: a["critic_rate"] is not None, lambda a: a["value_fitter"] in ("adam", "kfac"),
+               "{critic_rate_name}={critic_rate!r} is the learning rate of the Adam critic fit (or the K-FAC fit's largest "
+               "step), but value_fitter='lbfgs': L-BFGS takes no learning rate (its strong-Wolfe line search chooses each "
+               "step). Set value_fitter='adam' to fit the critic with this {critic_rate_name}, or leave {critic_rate_name} "
+               "unset"),
     OptionRule("fisher_sample_fraction", "sub_sampling_factor=1",
                ("fisher_sample_fraction", "sub_sampling_factor"),
                lambda a: a["fisher_sample_fraction"] is not None, lambda a: a["sub_sampling_factor"] == 1,
@@ -183,6 +184,7 @@ def check_policy_gradient_arguments(arguments: Mapping[str, Any]) -> None:
         check_step_size("critic_learning_rate", arguments["critic_learning_rate"])
     check_positive_int("n_critic_updates", arguments["n_critic_updates"])
     check_unit_interval("value_target_mixing", arguments["value_target_mixing"], open_right=True)
+    check_positive("critic_target_kl", arguments["critic_target_kl"])
     check_positive_int("batch_size", arguments["batch_size"])
     check_option_combinations(arguments)
 

@@ -15,11 +15,14 @@ from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from stable_baselines3.common.utils import update_learning_rate
 
 from sb3_pg.common.flat import assign_flat_parameters, flat_parameters
+from sb3_pg.common.kfac_critic import KroneckerFactoredGaussNewton, fit_full_batch_kfac
 from sb3_pg.common.policy_parts import critic_parameters, observation_rows, predict_values_for_fit
 from sb3_pg.common.schedules import as_schedule
 
 #: The Adam critic's learning rate when none is given (sb3-contrib's TRPO default)
 ADAM_CRITIC_LEARNING_RATE = 1e-3
+#: The K-FAC critic's largest step when none is given (the trust region sets smaller ones)
+KFAC_CRITIC_MAX_STEP = 1.0
 
 
 def value_loss(
@@ -146,19 +149,27 @@ class CriticFit:
 
     :param policy: The actor-critic policy; the fit moves :func:`~sb3_pg.common.policy_parts.critic_parameters` only
     :param value_fitter: ``"lbfgs"`` or ``"adam"``
-    :param learning_rate: The Adam fit's learning rate, float or schedule (``None``: 1e-3); none for L-BFGS
+    :param learning_rate: The Adam fit's learning rate, float or schedule (``None``: 1e-3), or the K-FAC
+        fit's largest step (``None``: 1); none for L-BFGS
     :param n_updates: L-BFGS iterations (the optimizer's ``max_iter`` until :meth:`fit` sets another)
+    :param max_kl: The K-FAC fit's trust region per step (:func:`~sb3_pg.common.kfac_critic.fit_full_batch_kfac`)
     """
 
-    def __init__(self, policy: ActorCriticPolicy, value_fitter: str, learning_rate: float | Schedule | None, n_updates: int):
+    def __init__(self, policy: ActorCriticPolicy, value_fitter: str, learning_rate: float | Schedule | None, n_updates: int,
+                 max_kl: float = 0.01):
         self.policy = policy
         self.value_fitter = value_fitter
         self.n_updates = n_updates
+        self.max_kl = max_kl
         self.params = critic_parameters(policy)
-        self.optimizer: th.optim.Optimizer
+        self.optimizer: Any
         if value_fitter == "lbfgs":
             self.learning_rate_schedule: Schedule | None = None
             self.optimizer = th.optim.LBFGS(self.params, lr=1.0, max_iter=n_updates, line_search_fn="strong_wolfe")
+        elif value_fitter == "kfac":
+            self.learning_rate_schedule = as_schedule(KFAC_CRITIC_MAX_STEP if learning_rate is None else learning_rate)
+            # The factors stand where an optimizer's state does: saved with the model as critic_optimizer
+            self.optimizer = KroneckerFactoredGaussNewton(policy, self.params)
         else:
             rate = ADAM_CRITIC_LEARNING_RATE if learning_rate is None else learning_rate
             self.learning_rate_schedule = as_schedule(rate)
@@ -189,7 +200,8 @@ class CriticFit:
         logs: dict[str, Any] = {}
         if self.learning_rate_schedule is not None:
             rate = self.learning_rate_schedule(progress_remaining)
-            update_learning_rate(self.optimizer, rate)
+            if self.value_fitter == "adam":
+                update_learning_rate(self.optimizer, rate)
             logs["critic_learning_rate"] = rate
         else:
             # Read at every fit, so a changed n_critic_updates applies (max_eval as L-BFGS's default)
@@ -199,7 +211,10 @@ class CriticFit:
         loss_before = F.mse_loss(old_values, targets).item()
         phi_k = flat_parameters(self.params)
         if self.value_fitter == "lbfgs":
-            fit_full_batch_lbfgs(self.policy, self.optimizer, observations, targets, time_feature)  # type: ignore[arg-type]
+            fit_full_batch_lbfgs(self.policy, self.optimizer, observations, targets, time_feature)
+        elif self.value_fitter == "kfac":
+            logs.update(fit_full_batch_kfac(self.policy, self.optimizer, observations, targets, n_updates,
+                                            logs["critic_learning_rate"], self.max_kl, time_feature))
         else:
             fit_minibatch_adam(self.policy, self.optimizer, observations, targets, n_updates, batch_size, time_feature,
                                orders)
@@ -207,7 +222,8 @@ class CriticFit:
             loss_after = value_loss(self.policy, observations, targets, time_feature).item()
         if not math.isfinite(loss_after) or not bool(th.isfinite(flat_parameters(self.params)).all()):
             assign_flat_parameters(self.params, phi_k)
-            self.optimizer.state.clear()
+            if self.value_fitter != "kfac":  # the K-FAC factors hold statistics of states, not of the steps
+                self.optimizer.state.clear()
             logs["skipped"] = True
             loss_after = loss_before
         return {**logs, "value_loss_before": loss_before, "value_loss": loss_after}

@@ -31,16 +31,19 @@ class CriticUpdates:
     :param overlap: Whether each fit is asked to run beside the next rollout
     :param batched_rollout: Whether the rollout samples with the actor alone
     :param owner: The algorithm's name, for the warnings
+    :param max_kl: The K-FAC fit's trust region per step
     """
 
     def __init__(self, policy: ActorCriticPolicy, value_fitter: str, learning_rate: float | Schedule | None, n_updates: int,
-                 time_feature: bool, overlap: bool, batched_rollout: bool, owner: str):
-        self.fit = CriticFit(policy, value_fitter, learning_rate, n_updates)
+                 time_feature: bool, overlap: bool, batched_rollout: bool, owner: str, max_kl: float = 0.01):
+        self.fit = CriticFit(policy, value_fitter, learning_rate, n_updates, max_kl)
         self.time_feature = time_feature
         self.overlapped: OverlappedCriticFit | None = None
         self._warned_off = False
         if overlap:
             blocker = overlap_blocker(policy, batched_rollout)
+            if value_fitter == "kfac":  # its factors change with each fit; the worker protocol sends an optimizer's state
+                blocker = "value_fitter='kfac' fits the critic with factors the worker does not keep"
             if blocker is None:
                 self.overlapped = OverlappedCriticFit(policy, self.fit)
             else:  # stacklevel: the algorithm's constructor, as the user's code called it

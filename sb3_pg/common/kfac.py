@@ -118,10 +118,9 @@ class KroneckerFactoredFisher:
         self.stat_decay = stat_decay
         self.damping = damping
         self.inverse_update_freq = inverse_update_freq
-        module = actor_module(policy)
         wanted = {id(p) for p in self.params}
         self.layers: list[Layer] = []
-        for layer in module.modules():  # each module once, however many names it has
+        for layer in self._modules():  # each module once, however many names it has
             own = list(layer.parameters(recurse=False))
             if not own or not can_factor(layer) or not all(id(p) in wanted for p in own):
                 continue
@@ -149,7 +148,6 @@ class KroneckerFactoredFisher:
         :param actions: Actions ``a~`` (``None``: sampled from the policy at these states)
         :return: each layer's ``A`` and ``G`` of this batch alone
         """
-        module = actor_module(self.policy)
         inputs: dict[int, list[th.Tensor]] = {id(layer): [] for layer in self.layers}
         outputs: dict[int, list[th.Tensor]] = {id(layer): [] for layer in self.layers}
 
@@ -159,7 +157,7 @@ class KroneckerFactoredFisher:
 
         hooks = [layer.register_forward_hook(keep) for layer in self.layers]
         try:
-            distribution_inputs = module(obs)
+            result = self._forward(obs, actions)
         finally:
             for hook in hooks:
                 hook.remove()
@@ -167,17 +165,7 @@ class KroneckerFactoredFisher:
             if len(outputs[id(layer)]) != 1:
                 raise ValueError(f"K-FAC factors a layer used once per forward pass; {layer} ran {len(outputs[id(layer)])} times")
         layer_outputs = [outputs[id(layer)][0] for layer in self.layers]
-        if self.estimate == "expected":
-            roots = self._output_fisher_roots(distribution_inputs)
-            n_states = roots.shape[0]
-            # One backward pass per column R_k: sum_k g_k g_k^T has the expectation over the actions
-            columns = [th.autograd.grad(distribution_inputs[0], layer_outputs, grad_outputs=roots[:, :, k], retain_graph=True)
-                       for k in range(roots.shape[2])]
-        else:
-            log_prob = sample_log_prob(torch_distribution(self.policy, distribution_inputs), actions)
-            n_states = log_prob.shape[0]
-            # The sum: each state's log-probability depends on its own row of each output only
-            columns = [th.autograd.grad(log_prob.sum(), layer_outputs)]
+        columns, n_states = self._output_gradient_columns(result, layer_outputs, actions)
         factors_a, factors_g = [], []
         for i, layer in enumerate(self.layers):
             rows_a = _layer_inputs(layer, inputs[id(layer)][0])
@@ -189,6 +177,29 @@ class KroneckerFactoredFisher:
             # Over the batch, summed over a convolution's positions
             factors_g.append(factor_g / n_states)
         return factors_a, factors_g
+
+    def _modules(self) -> Any:
+        """:return: the modules whose layers K-FAC may factor (the actor module's)"""
+        return actor_module(self.policy).modules()
+
+    def _forward(self, obs: PyTorchObs, actions: Any) -> Any:
+        """:return: the actor module's outputs at ``obs`` (the distribution's inputs), with a graph"""
+        return actor_module(self.policy)(obs)
+
+    def _output_gradient_columns(self, distribution_inputs: Any, layer_outputs: list[th.Tensor],
+                                 actions: Any) -> tuple[list[tuple[th.Tensor, ...]], int]:
+        """
+        :return: the gradients, with respect to each factored layer's output, whose outer products summed
+            over the columns and averaged over the states are ``G``; and the number of states
+        """
+        if self.estimate == "expected":
+            roots = self._output_fisher_roots(distribution_inputs)
+            # One backward pass per column R_k: sum_k g_k g_k^T has the expectation over the actions
+            return [th.autograd.grad(distribution_inputs[0], layer_outputs, grad_outputs=roots[:, :, k], retain_graph=True)
+                    for k in range(roots.shape[2])], roots.shape[0]
+        log_prob = sample_log_prob(torch_distribution(self.policy, distribution_inputs), actions)
+        # The sum: each state's log-probability depends on its own row of each output only
+        return [th.autograd.grad(log_prob.sum(), layer_outputs)], log_prob.shape[0]
 
     def _output_fisher_roots(self, distribution_inputs: Sequence[th.Tensor]) -> th.Tensor:
         """
