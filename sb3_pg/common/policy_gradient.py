@@ -15,11 +15,9 @@ from typing import Any, ClassVar, TypeVar
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.buffers import RolloutBuffer
-from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.policies import ActorCriticCnnPolicy, ActorCriticPolicy, BasePolicy, MultiInputActorCriticPolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, RolloutBufferSamples, Schedule
 from stable_baselines3.common.utils import explained_variance
-from stable_baselines3.common.vec_env import VecEnv
 from torch import nn
 
 from sb3_pg.common.arguments import (
@@ -30,16 +28,15 @@ from sb3_pg.common.arguments import (
     check_policy_gradient_arguments,
 )
 from sb3_pg.common.collection import RolloutCollection
-from sb3_pg.common.critic import ADAM_CRITIC_LEARNING_RATE
 from sb3_pg.common.critic_updates import BaselineFitMixin, CriticUpdates
+from sb3_pg.common.learning_rates import LearningRateMixin
 from sb3_pg.common.policy_parts import widen_critic_input
-from sb3_pg.common.return_scaling import ReturnScaler, reward_scale, with_reward_scale
-from sb3_pg.common.schedules import StepSizeSchedule, as_schedule
+from sb3_pg.common.return_scaling import ReturnScalingMixin
 from sb3_pg.common.surrogate import PolicyBatch, guarded_step, policy_batch, surrogate_and_kl
 
 SelfPolicyGradientBase = TypeVar("SelfPolicyGradientBase", bound="PolicyGradientBase")
 
-class PolicyGradientBase(BaselineFitMixin, RolloutCollection):
+class PolicyGradientBase(LearningRateMixin, ReturnScalingMixin, BaselineFitMixin, RolloutCollection):
     """
     Common base of VanillaPG, NPG and TRPO (not to be used directly).
 
@@ -121,8 +118,6 @@ class PolicyGradientBase(BaselineFitMixin, RolloutCollection):
         "CnnPolicy": ActorCriticCnnPolicy,
         "MultiInputPolicy": MultiInputActorCriticPolicy,
     }
-    #: Whether ``learning_rate`` is the Adam critic's rate (TRPO, as sb3-contrib's) rather than the policy step's
-    _learning_rate_sets_critic: ClassVar[bool] = False
     #: What the policy must be an instance of
     _policy_base: ClassVar[type[BasePolicy]] = ActorCriticPolicy
     #: The action spaces the algorithm takes
@@ -226,55 +221,17 @@ class PolicyGradientBase(BaselineFitMixin, RolloutCollection):
             widen_critic_input(self.policy, 1)
         # Built here, not in __init__, so that load(..., custom_objects={"learning_rate": ...})
         # changes the schedules that training then uses
-        if self._learning_rate_sets_policy_step:
-            self.step_size_schedule = StepSizeSchedule(self.lr_schedule, self.step_schedule, self.schedule_delta)  # type: ignore[arg-type]
+        self._setup_step_size_schedule()
         critic_rate = self._critic_rate(self.learning_rate, self.critic_learning_rate)["critic_rate"]
         self.critic_updates = CriticUpdates(self.policy, self.value_fitter, critic_rate, self.n_critic_updates,
                                             self.critic_time_feature, self.overlap_critic_fit, self.batched_rollout,
                                             type(self).__name__, self.critic_target_kl)
-        if self.return_scaling:
-            # A loaded model keeps its saved statistics (set before _setup_model runs)
-            self.return_scaler = getattr(self, "return_scaler", None) or ReturnScaler()
-            if self.env is not None:
-                self.env = with_reward_scale(self.env)
+        self._setup_return_scaling()
 
     def _make_policy(self) -> BasePolicy:
         """:return: a new policy of ``policy_class``, on the CPU"""
         return self.policy_class(self.observation_space, self.action_space, self.lr_schedule, use_sde=self.use_sde,
                                  **self.policy_kwargs)
-
-    def _setup_lr_schedule(self) -> None:
-        # SB3's policy needs one, also where learning_rate is None (then: the Adam critic's default)
-        self.lr_schedule = as_schedule(ADAM_CRITIC_LEARNING_RATE if self.learning_rate is None else self.learning_rate)
-
-    def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
-        super().set_env(env, force_reset)
-        if self.return_scaling:
-            self.env = with_reward_scale(self.env)  # type: ignore[arg-type]  # set just above
-
-    def collect_rollouts(self, env: VecEnv, callback: BaseCallback, rollout_buffer: RolloutBuffer, n_rollout_steps: int) -> bool:
-        """The collector's rollout; with ``return_scaling``, at this batch's return scale, updated after it."""
-        collect = super().collect_rollouts
-        if not self.return_scaling:
-            return collect(env, callback, rollout_buffer, n_rollout_steps)
-        # The returns of self.rollout_buffer: the buffer an episode batch collects replaces it
-        return self.return_scaler.collect(env, lambda: collect(env, callback, rollout_buffer, n_rollout_steps),
-                                          lambda: self.rollout_buffer.returns)
-
-    @property
-    def _learning_rate_sets_policy_step(self) -> bool:
-        """Whether ``learning_rate`` is the policy step's ``alpha_0`` (then ``step_size_schedule`` gives ``alpha_k``)."""
-        return not self._learning_rate_sets_critic
-
-    def _critic_rate(self, learning_rate: Any, critic_learning_rate: Any) -> dict[str, Any]:
-        """:return: which argument sets the Adam critic's learning rate, and its value"""
-        if self._learning_rate_sets_critic:
-            return {"critic_rate_name": "learning_rate", "critic_rate": learning_rate}
-        return {"critic_rate_name": "critic_learning_rate", "critic_rate": critic_learning_rate}
-
-    def _step_size(self) -> float:
-        """:return: ``alpha_k`` of this update, from ``learning_rate`` and the step schedule"""
-        return self.step_size_schedule(self._n_updates, self._schedule_progress)
 
     def _excluded_save_params(self) -> list[str]:
         # Rebuilt by _setup_model at load, from the saved settings and the env
@@ -366,7 +323,6 @@ class PolicyGradientBase(BaselineFitMixin, RolloutCollection):
         log_std = getattr(self.policy, "log_std", None)
         if isinstance(log_std, nn.Parameter):
             self.logger.record("train/std", th.exp(log_std).mean().item())
-        if self.return_scaling:  # the scale of this batch's rewards and targets
-            self.logger.record("train/return_scale", reward_scale(self.env))  # type: ignore[arg-type]  # a model with return_scaling has its env
+        self._record_return_scale()
         self.logger.record("train/skipped_policy_steps", self.n_skipped_policy_steps)
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")

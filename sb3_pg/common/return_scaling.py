@@ -18,8 +18,12 @@ when it changes (between batches only), and in that it never clips the rewards.
 
 import warnings
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
+from stable_baselines3.common.buffers import RolloutBuffer
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
 from stable_baselines3.common.running_mean_std import RunningMeanStd
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper, unwrap_vec_normalize, unwrap_vec_wrapper
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepReturn
@@ -105,3 +109,39 @@ def reward_scale(env: VecEnv) -> float:
     if wrapper is None:
         raise ValueError("the env has no RewardScale wrapper (return_scaling=True puts one on the model's own env)")
     return float(wrapper.scale)
+
+
+class ReturnScalingMixin(OnPolicyAlgorithm):
+    """
+    ``return_scaling`` as the algorithms apply it: the model's env under a :class:`RewardScale`
+    (:meth:`_setup_return_scaling`, and again at ``set_env``), each rollout at the batch's scale
+    with the variance updated after it, and the scale logged as ``train/return_scale``.
+    """
+
+    return_scaling: bool
+    return_scaler: ReturnScaler
+
+    def _setup_return_scaling(self) -> None:
+        if self.return_scaling:
+            # A loaded model keeps its saved statistics (set before _setup_model runs)
+            self.return_scaler = getattr(self, "return_scaler", None) or ReturnScaler()
+            if self.env is not None:
+                self.env = with_reward_scale(self.env)
+
+    def set_env(self, env: Any, force_reset: bool = True) -> None:
+        super().set_env(env, force_reset)
+        if self.return_scaling:
+            self.env = with_reward_scale(self.env)  # type: ignore[arg-type]  # set just above
+
+    def collect_rollouts(self, env: VecEnv, callback: BaseCallback, rollout_buffer: RolloutBuffer, n_rollout_steps: int) -> bool:
+        """The collector's rollout; with ``return_scaling``, at this batch's return scale, updated after it."""
+        collect = super().collect_rollouts
+        if not self.return_scaling:
+            return collect(env, callback, rollout_buffer, n_rollout_steps)
+        # The returns of self.rollout_buffer: the buffer an episode batch collects replaces it
+        return self.return_scaler.collect(env, lambda: collect(env, callback, rollout_buffer, n_rollout_steps),
+                                          lambda: self.rollout_buffer.returns)
+
+    def _record_return_scale(self) -> None:
+        if self.return_scaling:  # the scale of this batch's rewards and targets
+            self.logger.record("train/return_scale", reward_scale(self.env))  # type: ignore[arg-type]  # the model's env
