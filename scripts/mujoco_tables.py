@@ -78,7 +78,11 @@ RANDOM_EPISODES = 100
 #: Issue 35: K-FAC's natural gradient, in TRPO (fisher='kfac', our default entry otherwise) and as ACKTR
 KFAC_TRPO = "sb3pg_trpo:{}+fisher='kfac'"
 ACKTR = "sb3pg_acktr:{}"
-NAMES.update({KFAC_TRPO: "ours TRPO, fisher='kfac'", ACKTR: "ours ACKTR"})
+#: ACKTR on our TRPO's MuJoCo entry (zoo_hyperparams/benchmark/sb3pg_acktr.yml): TRPO fisher='kfac' without the line search
+ACKTR_TRPO_ENTRY = "sb3pg_acktr:{}@zoo_hyperparams/benchmark/sb3pg_acktr.yml"
+NAMES.update({KFAC_TRPO: "ours TRPO, fisher='kfac'", ACKTR: "ours ACKTR, its default entry (baselines')",
+              ACKTR_TRPO_ENTRY: "ours ACKTR, on our TRPO's entry"})
+KFAC_CONFIGURATIONS = [KFAC_TRPO, ACKTR, ACKTR_TRPO_ENTRY]
 
 
 def runs(template: str, env: str) -> dict[int, dict]:
@@ -145,41 +149,39 @@ def suite() -> None:
 
 def kfac() -> None:
     """
-    Issue 35's tables: on each task, our TRPO (conjugate gradient) against K-FAC in TRPO and ACKTR
-    (the final AverageReturn, IQM with its CI, and P(K-FAC > CG) with the verdict); Tianshou's
-    published TRPO number beside the best point of each mean curve; the timesteps each takes to reach
-    our CG TRPO's final IQM (its IQM curve over the seeds: the first of 200 points).
+    Issue 35's table: on each task, our TRPO (conjugate gradient) and each K-FAC configuration (TRPO
+    with fisher='kfac'; ACKTR at its default entries and on our TRPO's entry): the seeds, the final
+    AverageReturn (IQM with its CI), P(K-FAC > CG) with the verdict, the best point of the mean
+    curve (Tianshou's published TRPO number beside CG's row), and the timesteps its IQM curve over
+    the seeds (200 points to 1M) takes to reach CG TRPO's final IQM.
     """
-    print("| task | seeds: CG / K-FAC TRPO / ACKTR | TRPO (CG) | TRPO fisher='kfac' | P(K-FAC TRPO > CG) [95% CI] | verdict "
-          "| ACKTR | P(ACKTR > CG) [95% CI] | verdict |")
-    print("|---|---|---|---|---|---|---|---|---|")
-    rows = []
-    for env in SUITE:
-        cg, kfac_trpo, acktr = runs(OURS, env), runs(KFAC_TRPO, env), runs(ACKTR, env)
-        if not (kfac_trpo or acktr):
-            continue
-        a, b, c = ([final_return(r) for r in found.values()] for found in (cg, kfac_trpo, acktr))
-        cells = [f"{len(a)} / {len(b) or '-'} / {len(c) or '-'}", iqm_text(a, 0)]
-        for other in (b, c):
-            if not other:
-                cells += ["-", "-", "-"]
-                continue
-            versus = comparison_of(other, a)
-            cells += [iqm_text(other, 0), format_interval(versus["p"], versus["low"], versus["high"], 2), versus["verdict"]]
-        print(f"| {env} | " + " | ".join(cells) + " |")
-        rows.append((env, cg, kfac_trpo, acktr, interval_of(a) if a else np.nan))
-    print()
-    print("| task | Tianshou's published TRPO | best point of the mean curve: TRPO (CG) | TRPO fisher='kfac' | ACKTR "
-          "| timesteps to TRPO (CG)'s final IQM: TRPO (CG) | TRPO fisher='kfac' | ACKTR |")
+    print("| task | configuration | seeds | final AverageReturn: IQM [95% CI] | P(it > TRPO CG) [95% CI] | verdict "
+          "| best point of the mean curve | timesteps to TRPO (CG)'s final IQM |")
     print("|---|---|---|---|---|---|---|---|")
-    for env, cg, kfac_trpo, acktr, target in rows:
-        best = [f"{best_point_of_mean_curve(list(found.values())):.0f}" if found else "-" for found in (cg, kfac_trpo, acktr)]
-        reach = []
-        for found in (cg, kfac_trpo, acktr):
-            steps = timesteps_to_reach(list(found.values()), target) if found else np.nan
-            reach.append("-" if not found else "not within 1M" if np.isnan(steps) else f"{steps / 1000:.0f}k")
+    for env in SUITE:
+        cg = runs(OURS, env)
+        others = [(template, runs(template, env)) for template in KFAC_CONFIGURATIONS]
+        if not cg or not any(found for _, found in others):
+            continue
+        baseline = [final_return(r) for r in cg.values()]
+        target = interval_of(baseline)
         published = TIANSHOU_PUBLISHED.get(env)
-        print(f"| {env} | {f'{published:.0f}' if published else '-'} | " + " | ".join(best + reach) + " |")
+        for template, found in [(OURS, cg), *others]:
+            if not found:
+                continue
+            finals = [final_return(r) for r in found.values()]
+            if template == OURS:
+                versus = ["-", "-"]
+            else:
+                c = comparison_of(finals, baseline)
+                versus = [format_interval(c["p"], c["low"], c["high"], 2), c["verdict"]]
+            best = f"{best_point_of_mean_curve(list(found.values())):.0f}"
+            if template == OURS and published:
+                best += f" (Tianshou's published TRPO: {published:.0f})"
+            steps = timesteps_to_reach(list(found.values()), target)
+            reach = "not within 1M" if np.isnan(steps) else f"{steps / 1000:.0f}k"
+            cells = [NAMES[template], str(len(finals)), iqm_text(finals, 0), *versus, best, reach]
+            print(f"| {env} | " + " | ".join(cells) + " |")
 
 
 def interval_of(values: list[float]) -> float:
