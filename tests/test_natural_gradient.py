@@ -271,3 +271,39 @@ def test_fisher_vector_product_with_an_extractor_that_has_buffers():
     n = sum(p.numel() for p in params)
     th.testing.assert_close(th.stack([fvp(e) for e in th.eye(n)], dim=1), explicit_fisher(policy, params, obs),
                             atol=1e-5, rtol=1e-4)
+
+
+def test_fisher_vector_products_in_two_threads_at_once_give_the_one_thread_results():
+    # torch's forward-mode AD is one dual level per process: Optuna's n_jobs=2 ran two products at once and
+    # failed ("Nested forward mode AD is not supported") before the products took turns in it
+    import threading
+
+    from sb3_pg import TRPO
+    from sb3_pg.common.natural_gradient import FisherVectorProduct
+    from sb3_pg.common.policy_parts import actor_parameters
+
+    models = [TRPO("MlpPolicy", "Pendulum-v1", seed=seed, policy_kwargs=dict(net_arch=[16])) for seed in (0, 1)]
+    obs = th.randn(64, 3)
+    products = [FisherVectorProduct(m.policy, actor_parameters(m.policy), obs, damping=0.1) for m in models]
+    vectors = [th.randn(sum(p.numel() for p in actor_parameters(m.policy))) for m in models]
+    alone = [product(vector) for product, vector in zip(products, vectors, strict=True)]
+    results: dict[int, list[th.Tensor]] = {0: [], 1: []}
+    errors: list[BaseException] = []
+    start = threading.Barrier(2)
+
+    def work(i: int) -> None:
+        try:
+            start.wait()
+            for _ in range(300):
+                results[i].append(products[i](vectors[i]))
+        except BaseException as error:
+            errors.append(error)
+
+    threads = [threading.Thread(target=work, args=(i,)) for i in (0, 1)]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join()
+    assert not errors, errors
+    for i in (0, 1):
+        assert all(th.equal(result, alone[i]) for result in results[i])

@@ -173,7 +173,8 @@ def yaml_entries():
     entries = []
     files = {EXPERIMENTS[name].config: EXPERIMENTS[name].algo for name in EXPERIMENTS}
     files.update({f"{algo}.yml": algo for algo in [*ZOO_ALGOS, *CONTRIB_ALGOS]})
-    files.update({"benchmark/sb3pg_trpo.yml": "sb3pg_trpo", "benchmark/trpo.yml": "trpo", "benchmark/sb3pg_acktr.yml": "sb3pg_acktr"})
+    files.update({"benchmark/sb3pg_trpo.yml": "sb3pg_trpo", "benchmark/trpo.yml": "trpo",
+                  "benchmark/sb3pg_acktr.yml": "sb3pg_acktr"})
     for config, algo in sorted(files.items()):
         envs = [(env_id, hyperparams) for env_id, hyperparams in yaml.safe_load((hyperparams_dir() / config).read_text()).items()
                 if env_id != "default"]

@@ -4,6 +4,7 @@ products, conjugate gradient and the backtracking line search of Algorithm 4.
 """
 
 import math
+import threading
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
@@ -77,6 +78,11 @@ def conjugate_gradient(
     return ConjugateGradientResult(x, float(residual_sq.sqrt()), iterations)
 
 
+#: torch's forward-mode AD has one dual level per process, not per thread: two threads in it at once
+#: (Optuna's n_jobs > 1, a user's thread pool) fail with "Nested forward mode AD is not supported"
+_FORWARD_AD = threading.Lock()
+
+
 class FisherVectorProduct:
     """
     ``v -> (F + damping I) v``, with ``F`` the Hessian of the mean KL divergence
@@ -126,7 +132,7 @@ class FisherVectorProduct:
     def _jacobian_vector(self, vector: th.Tensor) -> tuple[th.Tensor, ...]:
         """``J v``: the distribution inputs' derivatives along ``vector``, by forward-mode AD."""
         tangents = self._unflatten(vector)
-        with forward_ad.dual_level():
+        with _FORWARD_AD, forward_ad.dual_level():
             duals = {name: forward_ad.make_dual(primal, tangents[name]) for name, primal in self._primals.items()}
             outputs = self._inputs_of(duals)
             derivatives = [forward_ad.unpack_dual(output).tangent for output in outputs]
