@@ -17,6 +17,23 @@ def collect_one_rollout(model):
     return model
 
 
+def next_update_of_both(model, loaded, parameters_of) -> list:
+    """
+    One ``train()`` of ``model`` and of ``loaded`` (its saved copy) on the same new batch, from the same
+    torch and numpy generators: :return: ``parameters_of(policy)`` after each, flat
+    """
+    collect_one_rollout(model)
+    loaded.rollout_buffer = model.rollout_buffer
+    after = []
+    for each in (model, loaded):
+        each.set_logger(recording_logger()[0])
+        th.manual_seed(7)
+        np.random.seed(7)
+        each.train()
+        after.append(th.cat([p.detach().reshape(-1) for p in parameters_of(each.policy)]))
+    return after
+
+
 def wait_until(condition, timeout: float, process=None, what: str = "the condition") -> None:
     """Poll ``condition()`` until it holds; fail after ``timeout`` seconds, or if ``process`` (a Popen) ended first."""
     deadline = time.time() + timeout

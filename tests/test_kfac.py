@@ -14,7 +14,7 @@ from sb3_pg import NPG, TRPO
 from sb3_pg.common.kfac import KroneckerFactoredFisher
 from sb3_pg.common.natural_gradient import conjugate_gradient
 from sb3_pg.common.policy_parts import actor_parameters
-from tests.helpers import MlpTrunk, SideEnv, collect_one_rollout, recording_logger
+from tests.helpers import MlpTrunk, SideEnv, collect_one_rollout, next_update_of_both
 
 
 def _pendulum_states(n: int = 256, seed: int = 0) -> th.Tensor:
@@ -181,15 +181,7 @@ def test_save_and_load_keep_the_factors_and_the_next_update_bit_for_bit(tmp_path
     assert saved.keys() == restored.keys() and all(th.equal(saved[k], restored[k]) for k in saved)
     assert loaded.kfac.n_updates == 3
     # The same batch (in the same order: numpy's generator shuffles it), the same torch generator: the same update
-    collect_one_rollout(model)
-    loaded.rollout_buffer = model.rollout_buffer
-    loaded.set_logger(recording_logger()[0])
-    after = []
-    for each in (model, loaded):
-        th.manual_seed(7)
-        np.random.seed(7)
-        each.train()
-        after.append(th.cat([p.detach().reshape(-1) for p in actor_parameters(each.policy)]))
+    after = next_update_of_both(model, loaded, actor_parameters)
     assert th.equal(after[0], after[1])
 
 

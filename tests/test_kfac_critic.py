@@ -1,13 +1,12 @@
 """The critic fitted by K-FAC (value_fitter="kfac"): its factors, direction and trust region, against oracles written here."""
 
-import numpy as np
 import pytest
 import torch as th
 
 from sb3_pg import ACKTR, NPG, TRPO, VanillaPG
 from sb3_pg.common.kfac_critic import KroneckerFactoredGaussNewton, fit_full_batch_kfac
 from sb3_pg.common.policy_parts import critic_parameters
-from tests.helpers import collect_one_rollout, recording_logger
+from tests.helpers import next_update_of_both
 
 
 def _critic(net_arch_vf, seed=0):
@@ -104,16 +103,7 @@ def test_every_algorithm_trains_with_it_and_a_saved_model_goes_on_bit_for_bit(tm
     saved, restored = model.critic_fit.optimizer.state_dict(), loaded.critic_fit.optimizer.state_dict()
     assert saved.keys() == restored.keys() and all(th.equal(saved[k], restored[k]) for k in saved)
     assert loaded.critic_target_kl == 0.02
-    collect_one_rollout(model)
-    loaded.rollout_buffer = model.rollout_buffer
-    loaded.set_logger(recording_logger()[0])
-    model.set_logger(recording_logger()[0])
-    after = []
-    for each in (model, loaded):
-        th.manual_seed(7)
-        np.random.seed(7)
-        each.train()
-        after.append(th.cat([p.detach().reshape(-1) for p in critic_parameters(each.policy)]))
+    after = next_update_of_both(model, loaded, critic_parameters)
     assert th.equal(after[0], after[1])
 
 
