@@ -9,6 +9,7 @@ from typing import Any, NamedTuple
 import numpy as np
 import torch as th
 from sb3_contrib.common.maskable.buffers import MaskableDictRolloutBuffer, MaskableRolloutBuffer
+from sb3_contrib.common.recurrent.buffers import RecurrentDictRolloutBuffer, RecurrentRolloutBuffer
 from stable_baselines3.common.buffers import DictRolloutBuffer, RolloutBuffer
 from stable_baselines3.common.type_aliases import PyTorchObs
 from stable_baselines3.common.vec_env import VecNormalize
@@ -125,3 +126,24 @@ class PGMaskableDictRolloutBuffer(ValueTargetMixin, MaskableDictRolloutBuffer):
     """sb3-contrib's ``MaskableDictRolloutBuffer`` with our value target and time feature (see ``ValueTargetMixin``)."""
 
     timed_samples_class = MaskableTimedRolloutBufferSamples
+
+
+class _RecurrentSamples(ValueTargetMixin):
+    """sb3-contrib's recurrent samples (padded sequences) as they are: no time feature (a recurrent critic reads none)."""
+
+    def __init__(self, *args, value_target: str = "discounted_return", time_feature: bool = False, **kwargs):
+        if time_feature:
+            raise ValueError("a recurrent rollout buffer stores no time feature")
+        super().__init__(*args, value_target=value_target, time_feature=False, **kwargs)
+
+    def _get_samples(self, batch_inds: np.ndarray, env_change: np.ndarray, env: VecNormalize | None = None) -> Any:  # type: ignore[override]
+        # sb3-contrib's signature: (batch_inds, env_change, env), not SB3's (batch_inds, env)
+        return super(ValueTargetMixin, self)._get_samples(batch_inds, env_change, env)  # type: ignore[misc]
+
+
+class PGRecurrentRolloutBuffer(_RecurrentSamples, RecurrentRolloutBuffer):  # type: ignore[misc]  # sb3-contrib's _get_samples
+    """sb3-contrib's ``RecurrentRolloutBuffer`` (each transition's LSTM states, padded sequences) with our value target."""
+
+
+class PGRecurrentDictRolloutBuffer(_RecurrentSamples, RecurrentDictRolloutBuffer):  # type: ignore[misc]
+    """sb3-contrib's ``RecurrentDictRolloutBuffer`` with our value target (see ``ValueTargetMixin``)."""

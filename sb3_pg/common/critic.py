@@ -16,7 +16,7 @@ from stable_baselines3.common.utils import update_learning_rate
 
 from sb3_pg.common.flat import assign_flat_parameters, flat_parameters
 from sb3_pg.common.kfac_critic import KroneckerFactoredGaussNewton, fit_full_batch_kfac
-from sb3_pg.common.policy_parts import critic_parameters, observation_rows, predict_values_for_fit
+from sb3_pg.common.policy_parts import critic_parameters, n_observations, observation_rows, predict_values_for_fit
 from sb3_pg.common.schedules import as_schedule
 
 #: The Adam critic's learning rate when none is given (sb3-contrib's TRPO default)
@@ -101,14 +101,21 @@ def fit_minibatch_adam(
     :param n_epochs: Passes over the batch
     :param batch_size: Minibatch size
     :param time_feature: ``t / T`` of each observation, or ``None`` (see :func:`value_loss`)
-    :param orders: Each epoch's shuffle (:func:`shuffled_orders`); ``None``: drawn here
+    :param orders: Each epoch's shuffle (:func:`shuffled_orders`) of the observations (of the sequences, for
+        a recurrent critic: its minibatches are whole sequences, ``batch_size`` steps on average); ``None``: drawn here
     """
     n = len(targets)
     if orders is None:
-        orders = shuffled_orders(n, n_epochs, targets.device)
+        orders = shuffled_orders(n_observations(obs), n_epochs, targets.device)
     if len(orders) != n_epochs:
         raise ValueError(f"fit_minibatch_adam needs one order per epoch: {n_epochs} epochs, {len(orders)} orders")
     for order in orders:
+        if hasattr(obs, "minibatches"):  # a recurrent critic's batch: minibatches of whole sequences, in the order drawn
+            for minibatch_obs, minibatch_targets in obs.minibatches(targets, order, batch_size):
+                optimizer.zero_grad()
+                value_loss(policy, minibatch_obs, minibatch_targets).backward()
+                optimizer.step()
+            continue
         # Shuffled once per epoch, so that each minibatch is a slice (a view, no gather)
         shuffled_obs, shuffled_targets = observation_rows(obs, order), targets[order]
         shuffled_time = time_feature[order] if time_feature is not None else None

@@ -16,6 +16,7 @@ from stable_baselines3.common.type_aliases import RolloutBufferSamples, Schedule
 
 from sb3_pg.common.critic import CriticBatch, CriticFit, shuffled_orders
 from sb3_pg.common.overlapped_fit import OverlappedCriticFit, overlap_blocker, worker_blocker
+from sb3_pg.common.policy_parts import n_observations
 
 
 class CriticUpdates:
@@ -65,7 +66,9 @@ class CriticUpdates:
         if value_target_mixing > 0:
             targets = (1.0 - value_target_mixing) * data.returns + value_target_mixing * data.old_values
         time = data.time_features if self.time_feature else None  # type: ignore[attr-defined]
-        orders = shuffled_orders(len(targets), n_updates, targets.device) if self.fit.value_fitter == "adam" else None
+        # One permutation per epoch of the observations (of the sequences, for a recurrent critic)
+        n = n_observations(data.observations)
+        orders = shuffled_orders(n, n_updates, targets.device) if self.fit.value_fitter == "adam" else None
         return CriticBatch(data.observations, targets, data.old_values, n_updates, batch_size, progress_remaining, time, orders)
 
     def submit(self, batch: CriticBatch) -> bool:

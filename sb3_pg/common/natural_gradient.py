@@ -5,7 +5,8 @@ products, conjugate gradient and the backtracking line search of Algorithm 4.
 
 import math
 import threading
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import torch as th
@@ -83,6 +84,23 @@ def conjugate_gradient(
 _FORWARD_AD = threading.Lock()
 
 
+@contextmanager
+def _native_recurrent_kernels(needed: bool) -> Iterator[None]:
+    """
+    oneDNN's (mkldnn's) CPU LSTM kernel has no forward-mode derivative: where ``needed`` (an actor
+    with an ``nn.RNNBase``), torch's own kernel for the pass (the same function, to float rounding)
+    """
+    if not needed:
+        yield
+        return
+    enabled = th.backends.mkldnn.enabled
+    th.backends.mkldnn.enabled = False  # type: ignore[assignment]
+    try:
+        yield
+    finally:
+        th.backends.mkldnn.enabled = enabled
+
+
 class FisherVectorProduct:
     """
     ``v -> (F + damping I) v``, with ``F`` the Hessian of the mean KL divergence
@@ -108,6 +126,7 @@ class FisherVectorProduct:
         self.n_calls = 0
         # Each actor part once and nothing of the critic (see ActorModule)
         module = actor_module(policy)
+        self._recurrent = any(isinstance(m, nn.RNNBase) for m in module.modules())
         names = {id(p): name for name, p in module.named_parameters()}
         self._names = [names[id(p)] for p in params]
         self._shapes = [p.shape for p in params]
@@ -132,7 +151,7 @@ class FisherVectorProduct:
     def _jacobian_vector(self, vector: th.Tensor) -> tuple[th.Tensor, ...]:
         """``J v``: the distribution inputs' derivatives along ``vector``, by forward-mode AD."""
         tangents = self._unflatten(vector)
-        with _FORWARD_AD, forward_ad.dual_level():
+        with _FORWARD_AD, _native_recurrent_kernels(self._recurrent), forward_ad.dual_level():
             duals = {name: forward_ad.make_dual(primal, tangents[name]) for name, primal in self._primals.items()}
             outputs = self._inputs_of(duals)
             derivatives = [forward_ad.unpack_dual(output).tangent for output in outputs]

@@ -4,7 +4,8 @@ the actor's and the critic's parameters (selected by module, never by name), the
 that define the action distribution, and the mean KL divergence between two policies.
 """
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from functools import partial
 from typing import Any
 
@@ -45,6 +46,31 @@ def actor_parameters(policy: ActorCriticPolicy) -> list[nn.Parameter]:
     return list(actor_module(policy).parameters())
 
 
+@dataclass(frozen=True)
+class CriticParts:
+    """
+    A policy class's critic where it is not SB3's (registered by :mod:`sb3_pg.common.recurrent` for
+    sb3-contrib's recurrent policies: a critic that reads sequences).
+    """
+
+    #: ``policy -> [module, ...]``: the modules the critic's parameters are in (the actor's left out after)
+    modules: Callable[[ActorCriticPolicy], list[nn.Module]]
+    #: ``(policy, obs) -> values``: as :func:`predict_values_for_fit`, the graph through the critic's parameters only
+    values_for_fit: Callable[[ActorCriticPolicy, Any], th.Tensor]
+
+
+_CRITIC_PARTS: dict[type, CriticParts] = {}
+
+
+def register_critic_parts(policy_class: type, parts: CriticParts) -> None:
+    """Make :func:`critic_parameters` and :func:`predict_values_for_fit` use ``parts`` for ``policy_class`` and its subclasses."""
+    _CRITIC_PARTS[policy_class] = parts
+
+
+def _critic_parts(policy: ActorCriticPolicy) -> CriticParts | None:
+    return next((_CRITIC_PARTS[cls] for cls in type(policy).__mro__ if cls in _CRITIC_PARTS), None)
+
+
 def critic_parameters(policy: ActorCriticPolicy) -> list[nn.Parameter]:
     """
     Parameters of the value function that no action distribution depends on.
@@ -52,9 +78,14 @@ def critic_parameters(policy: ActorCriticPolicy) -> list[nn.Parameter]:
     :param policy: The actor-critic policy
     :return: The critic's parameters, each once, in a fixed order
     """
-    modules: list[nn.Module | nn.Parameter] = [policy.mlp_extractor.value_net, policy.value_net]
-    if not policy.share_features_extractor:
-        modules.insert(0, policy.vf_features_extractor)
+    parts = _critic_parts(policy)
+    modules: list[nn.Module | nn.Parameter]
+    if parts is not None:
+        modules = list(parts.modules(policy))
+    else:
+        modules = [policy.mlp_extractor.value_net, policy.value_net]
+        if not policy.share_features_extractor:
+            modules.insert(0, policy.vf_features_extractor)
     return _unique_parameters(modules, exclude={id(p) for p in actor_parameters(policy)})
 
 
@@ -112,6 +143,11 @@ def predict_values_for_fit(policy: ActorCriticPolicy, obs: PyTorchObs, time_feat
     :param time_feature: ``t / T`` of each observation (see :func:`critic_forward`)
     :return: Flat tensor of values
     """
+    parts = _critic_parts(policy)
+    if parts is not None:
+        if time_feature is not None:
+            raise InvalidArgumentError(f"{type(policy).__name__}'s critic reads no time feature")
+        return parts.values_for_fit(policy, obs)
     if policy.share_features_extractor:
         with th.no_grad():
             features = _features(policy, obs, policy.features_extractor)
@@ -191,6 +227,14 @@ class ActorModule(nn.Module):
         # Plain attributes, not submodules: the policy would bring the critic along
         self.__dict__["_policy"] = policy
 
+    def trunk(self, obs: PyTorchObs) -> th.Tensor:
+        """
+        :param obs: Observations
+        :return: What the actor's MLP (``mlp_extractor.policy_net``) reads: the features (a recurrent
+            actor's LSTM outputs, :mod:`sb3_pg.common.recurrent`)
+        """
+        return _features(self._policy, obs, self.features_extractor)
+
     def forward(self, obs: PyTorchObs) -> tuple[th.Tensor, ...]:
         """
         :param obs: Observations
@@ -199,9 +243,8 @@ class ActorModule(nn.Module):
             ``(mean, log_std)`` for a diagonal Gaussian; ``(mean, log_std, latent_sde)`` for gSDE
         """
         policy = self._policy
-        features = _features(policy, obs, self.features_extractor)
         # forward_actor runs through self.policy_net: the same module object
-        latent_pi = policy.mlp_extractor.forward_actor(features)
+        latent_pi = policy.mlp_extractor.forward_actor(self.trunk(obs))
         mean_actions = self.action_net(latent_pi)
         # log_std is read from this module, where torch.func substitutes it
         if isinstance(policy.action_dist, (StateDependentNoiseDistribution, DiagGaussianDistribution)):

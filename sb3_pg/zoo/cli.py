@@ -38,8 +38,9 @@ def _check_algo(algo: str | None) -> None:
     from rl_zoo3.utils import ALGOS
 
     if algo is not None and algo not in ALGOS:
-        raise UsageError(f"unknown algorithm {algo!r}{closest(algo, list(ALGOS))}; ours are sb3pg_vpg, sb3pg_npg, sb3pg_trpo "
-                         "and their maskable sb3pg_vpg_mask, sb3pg_npg_mask, sb3pg_trpo_mask")
+        raise UsageError(f"unknown algorithm {algo!r}{closest(algo, list(ALGOS))}; ours are sb3pg_vpg, sb3pg_npg, sb3pg_trpo, "
+                         "sb3pg_acktr, their maskable sb3pg_vpg_mask, sb3pg_npg_mask, sb3pg_trpo_mask, sb3pg_acktr_mask and "
+                         "the recurrent sb3pg_vpg_lstm, sb3pg_npg_lstm, sb3pg_trpo_lstm")
 
 
 def _check_env(env_id: str, gym_packages: list[str]) -> None:
