@@ -110,6 +110,8 @@ def test_training_pass_log_probabilities_equal_the_rollouts_across_episode_bound
             *distribution_inputs(model.policy, samples.observations)).log_prob(samples.actions.long().flatten())
     th.testing.assert_close(log_prob, samples.old_log_prob, rtol=1e-5, atol=1e-5)
     assert len(samples.actions) == 128
+    # sb3-contrib cuts its sequences at episode starts: each start folded into the states, one LSTM call a pass
+    assert not samples.observations.episode_starts.any()
 
 
 class _SequenceLogits(th.nn.Module):

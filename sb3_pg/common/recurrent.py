@@ -108,8 +108,29 @@ class SequenceObservations:
 
 
 def sequence_observations(data: Any) -> SequenceObservations:
-    """:return: the sequences of sb3-contrib's ``RecurrentRolloutBufferSamples`` (or its dict variant)"""
-    return SequenceObservations(data.observations, data.episode_starts, data.mask > 0.5, data.lstm_states)
+    """:return: the sequences of sb3-contrib's ``RecurrentRolloutBufferSamples`` (or its dict variant), starts folded"""
+    return folded_starts(SequenceObservations(data.observations, data.episode_starts, data.mask > 0.5, data.lstm_states))
+
+
+def folded_starts(sequences: SequenceObservations) -> SequenceObservations:
+    """
+    The same sequences with each episode start at a sequence's first step folded into the states it
+    starts from (zeroed there), where no episode starts later inside a sequence (as sb3-contrib cuts
+    them): the LSTM then runs over each whole sequence in one call, not one call a step
+    (``_process_sequence``'s fast path), to float rounding the same outputs.
+
+    :return: the folded sequences, or ``sequences`` as they are where an episode starts inside one
+    """
+    starts = sequences.episode_starts.reshape(sequences.n_sequences, -1)
+    if not bool((starts[:, 1:] == 0).all()) or not bool(starts[:, 0].any()):
+        return sequences
+    kept = (1.0 - starts[:, 0]).view(1, -1, 1)
+
+    def reset(pair: tuple[th.Tensor, ...]) -> tuple[th.Tensor, ...]:
+        return tuple(state * kept.to(state.dtype) for state in pair)
+
+    states = RNNStates(reset(sequences.lstm_states.pi), reset(sequences.lstm_states.vf))
+    return SequenceObservations(sequences.observations, th.zeros_like(sequences.episode_starts), sequences.mask, states)
 
 
 def sequence_samples(data: Any) -> Any:

@@ -1,0 +1,76 @@
+"""
+FPS of the recurrent algorithms against sb3-contrib's RecurrentPPO at the same batch and network
+(issue 38): each trains ``--iterations`` batches of an rl-zoo entry (ours from
+``zoo_hyperparams/sb3pg_<algo>_lstm.yml``, RecurrentPPO from rl_zoo3's ``ppo_lstm.yml``: the same env,
+n_envs, n_steps and policy_kwargs), in alternating rounds, one torch thread::
+
+    python scripts/recurrent_speed.py --env CartPoleNoVel-v1 --iterations 10 --rounds 2
+
+Prints one line per run: the algorithm, the round, the steps and the FPS (steps over the wall time
+of ``learn``, which includes the rollout, the update and the logs).
+"""
+
+import argparse
+import os
+import time
+
+import rl_zoo3
+import rl_zoo3.import_envs  # noqa: F401  # registers the NoVel tasks
+import torch as th
+import yaml
+from sb3_contrib import RecurrentPPO
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.vec_env import VecNormalize
+from torch import nn  # noqa: F401  # the entries' policy_kwargs name nn.ReLU
+
+from sb3_pg import RecurrentNPG, RecurrentTRPO, RecurrentVanillaPG
+from sb3_pg.zoo.config import hyperparams_dir
+
+ALGOS = {"sb3pg_trpo_lstm": RecurrentTRPO, "sb3pg_npg_lstm": RecurrentNPG, "sb3pg_vpg_lstm": RecurrentVanillaPG,
+         "ppo_lstm": RecurrentPPO}
+
+
+def entry(algo: str, env_id: str) -> dict:
+    path = (os.path.join(os.path.dirname(rl_zoo3.__file__), "hyperparams", "ppo_lstm.yml") if algo == "ppo_lstm"
+            else hyperparams_dir() / f"{algo}.yml")
+    with open(path) as file:
+        hyperparams = dict(yaml.load(file, Loader=yaml.UnsafeLoader)[env_id])
+    for key in ("n_timesteps", "policy"):
+        hyperparams.pop(key)
+    if isinstance(hyperparams.get("policy_kwargs"), str):
+        hyperparams["policy_kwargs"] = eval(hyperparams["policy_kwargs"])
+    for key in ("learning_rate", "clip_range", "critic_learning_rate"):  # lin_X: the constant X (speed only)
+        if isinstance(hyperparams.get(key), str):
+            hyperparams[key] = float(hyperparams[key].split("_")[1])
+    return hyperparams
+
+
+def fps(algo: str, env_id: str, iterations: int, seed: int) -> tuple[int, float]:
+    hyperparams = entry(algo, env_id)
+    normalize, n_envs = hyperparams.pop("normalize", False), hyperparams.pop("n_envs", 1)
+    env = make_vec_env(env_id, n_envs=n_envs, seed=seed)
+    if normalize:
+        env = VecNormalize(env)
+    model = ALGOS[algo]("MlpLstmPolicy", env, seed=seed, **hyperparams)
+    steps = iterations * model.n_steps * n_envs
+    started = time.perf_counter()
+    model.learn(steps)
+    return steps, steps / (time.perf_counter() - started)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--env", default="CartPoleNoVel-v1")
+    parser.add_argument("--algos", nargs="+", default=["sb3pg_trpo_lstm", "ppo_lstm"], choices=sorted(ALGOS))
+    parser.add_argument("--iterations", type=int, default=10)
+    parser.add_argument("--rounds", type=int, default=2)
+    args = parser.parse_args()
+    th.set_num_threads(1)
+    for round_ in range(args.rounds):
+        for algo in args.algos:
+            steps, rate = fps(algo, args.env, args.iterations, seed=round_)
+            print(f"{algo} {args.env} round {round_}: {steps} steps, {rate:.0f} FPS", flush=True)
+
+
+if __name__ == "__main__":
+    main()
