@@ -336,3 +336,22 @@ def test_a_memory_task_a_feed_forward_policy_cannot_solve():
     feed_forward.learn(30_000)
     assert _success(recurrent) >= 0.95
     assert 0.3 <= _success(feed_forward) <= 0.7
+
+
+@pytest.mark.parametrize("kwargs", [{"fisher_sample_fraction": 0.5}, {"sub_sampling_factor": 3}])
+def test_the_fishers_subsample_is_one_of_whole_sequences(kwargs):
+    model = collect_one_rollout(RecurrentNPG("MlpLstmPolicy", make_vec_env("CartPole-v1", n_envs=2, seed=0), n_steps=64, seed=0,
+                                            policy_kwargs=dict(lstm_hidden_size=4), **kwargs))
+    sequences = sequence_samples(next(model.rollout_buffer.get(batch_size=None))).observations
+    chosen = model._fisher_states(sequences)
+    assert isinstance(chosen, SequenceObservations) and 1 <= len(chosen) < len(sequences)
+
+    def whole(batch, k):
+        length = int(batch.lengths[k])
+        rows = batch.observations.reshape(batch.n_sequences, -1, *batch.observations.shape[1:])[k, :length]
+        return rows, batch.lstm_states.pi[0][:, k]
+
+    originals = [whole(sequences, k) for k in range(len(sequences))]
+    for k in range(len(chosen)):
+        rows, state = whole(chosen, k)
+        assert any(len(o) == len(rows) and th.equal(o, rows) and th.equal(s, state) for o, s in originals)
