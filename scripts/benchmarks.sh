@@ -191,3 +191,12 @@ C=$Z/sb3pg_acktr.yml
 sb3-pg benchmark --out $B/mujoco --n-jobs $JOBS --seeds 0 1 2 3 4 --x-axis timesteps --eval-episodes 10 \
   --checkpoint-freq 250000 --runs "sb3pg_acktr:HalfCheetah-v5@$C" "sb3pg_acktr:Hopper-v5@$C" "sb3pg_acktr:Walker2d-v5@$C" \
   "sb3pg_acktr:Ant-v5@$C"
+# Recurrent policies (issue 38): RecurrentTRPO, RecurrentNPG, RecurrentVanillaPG against sb3-contrib's RecurrentPPO
+# (rl-zoo's tuned ppo_lstm entries) and our feed-forward TRPO on the same tasks, rl-zoo's budgets, 5 seeds
+NOVEL=(CartPoleNoVel-v1 PendulumNoVel-v1 MountainCarContinuousNoVel-v0 LunarLanderContinuousNoVel-v3)
+for ENV in "${NOVEL[@]}"; do
+  sb3-pg benchmark --out $B/recurrent --n-jobs $JOBS --seeds 0 1 2 3 4 --x-axis timesteps --eval-episodes 10 \
+    --checkpoint-freq 100000 --runs "sb3pg_trpo_lstm:$ENV" "sb3pg_npg_lstm:$ENV" "sb3pg_vpg_lstm:$ENV" "ppo_lstm:$ENV" \
+    "sb3pg_trpo:$ENV@$Z/sb3pg_trpo_novel.yml" --compare "sb3pg_trpo_lstm:$ENV" "ppo_lstm:$ENV"
+done
+python scripts/recurrent_speed.py --env CartPoleNoVel-v1 --iterations 10 --rounds 2 --algos sb3pg_trpo_lstm sb3pg_npg_lstm sb3pg_vpg_lstm ppo_lstm

@@ -15,7 +15,7 @@ import os
 import time
 
 import rl_zoo3
-import rl_zoo3.import_envs  # noqa: F401  # registers the NoVel tasks
+import rl_zoo3.import_envs  # registers the NoVel tasks
 import torch as th
 import yaml
 from sb3_contrib import RecurrentPPO

@@ -2,6 +2,8 @@
 
 import json
 import math
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -476,3 +478,11 @@ def test_solved_is_one_rule_above_the_env_specs_threshold(tmp_path):
             ("above", "CartPole-v0"): [_run("above", "CartPole-v0", 0, [100.0, 195.0, 195.5])]}
     rows = {row["label"]: row for row in summarize(tmp_path, runs)}
     assert rows["flat"]["solved_fraction"] == 0.0 and rows["above"]["solved_fraction"] == 1.0
+
+
+def test_a_summary_knows_rl_zoos_own_tasks_in_a_fresh_process():
+    # The summary of a benchmark of rl-zoo's velocity-free tasks runs where rl_zoo3 has not registered them yet
+    done = subprocess.run([sys.executable, "-c", "from sb3_pg.experiments.summaries import solved_threshold; "
+                           "print(solved_threshold('CartPoleNoVel-v1'))"], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr[-1500:]
+    assert done.stdout.strip() == "None"  # rl_zoo3 registers them without a reward threshold

@@ -174,7 +174,7 @@ def yaml_entries():
     files = {EXPERIMENTS[name].config: EXPERIMENTS[name].algo for name in EXPERIMENTS}
     files.update({f"{algo}.yml": algo for algo in [*ZOO_ALGOS, *CONTRIB_ALGOS]})
     files.update({"benchmark/sb3pg_trpo.yml": "sb3pg_trpo", "benchmark/trpo.yml": "trpo",
-                  "benchmark/sb3pg_acktr.yml": "sb3pg_acktr"})
+                  "benchmark/sb3pg_acktr.yml": "sb3pg_acktr", "benchmark/sb3pg_trpo_novel.yml": "sb3pg_trpo"})
     for config, algo in sorted(files.items()):
         envs = [(env_id, hyperparams) for env_id, hyperparams in yaml.safe_load((hyperparams_dir() / config).read_text()).items()
                 if env_id != "default"]
@@ -188,7 +188,8 @@ def yaml_entries():
 def test_every_shipped_yaml_is_named_by_an_experiment_or_an_algorithm():
     shipped = {str(path.relative_to(hyperparams_dir())) for path in hyperparams_dir().rglob("*.yml")}
     named = {exp.config for exp in EXPERIMENTS.values()} | {f"{algo}.yml" for algo in [*ZOO_ALGOS, *CONTRIB_ALGOS]}
-    assert shipped == named | {"benchmark/sb3pg_trpo.yml", "benchmark/trpo.yml", "benchmark/sb3pg_acktr.yml"}
+    assert shipped == named | {"benchmark/sb3pg_trpo.yml", "benchmark/trpo.yml", "benchmark/sb3pg_acktr.yml",
+                               "benchmark/sb3pg_trpo_novel.yml"}
     for name, exp in EXPERIMENTS.items():
         assert exp.env in yaml.safe_load(exp.path.read_text()), name
 

@@ -46,7 +46,13 @@ def solved_threshold(env_id: str) -> float | None:
         return OUR_THRESHOLDS[env_id]
     import gymnasium as gym
 
-    return gym.spec(env_id).reward_threshold
+    try:
+        spec = gym.spec(env_id)
+    except gym.error.NameNotFound:  # rl-zoo's own tasks (the velocity-free ones) are registered by rl_zoo3
+        import rl_zoo3.import_envs  # noqa: F401
+
+        spec = gym.spec(env_id)
+    return spec.reward_threshold
 
 
 def final_return(run: dict) -> float:
