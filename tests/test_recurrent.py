@@ -91,7 +91,8 @@ def _env_sequences(model) -> SequenceObservations:
                                 th.ones(n_envs * n_steps, dtype=th.bool), RNNStates(pi, vf))
 
 
-@pytest.mark.parametrize("algo", RECURRENT)
+@pytest.mark.parametrize("algo", [RecurrentTRPO, pytest.param(RecurrentNPG, marks=pytest.mark.e2e),
+                                  pytest.param(RecurrentVanillaPG, marks=pytest.mark.e2e)])
 def test_training_pass_log_probabilities_equal_the_rollouts_across_episode_boundaries(algo):
     model = collect_one_rollout(algo("MlpLstmPolicy", make_vec_env("CartPole-v1", n_envs=2, seed=0), n_steps=64, seed=0,
                                      policy_kwargs=dict(lstm_hidden_size=8)))
@@ -234,10 +235,12 @@ CASES = {
 
 
 def _policy_cases():
-    # Every case with TRPO in the fast suite; VanillaPG's and NPG's beyond the first two end to end
+    # The fast suite: TRPO on each policy class and on gSDE and the shared LSTM, the others' first case; the rest end to end
+    fast = {"mlp-discrete", "mlp-box-gsde", "cnn", "multi-input", "shared-lstm"}
     for algo in RECURRENT:
         for position, case in enumerate(CASES):
-            marks = [pytest.mark.e2e] if algo is not RecurrentTRPO and position >= 2 else []
+            in_fast = case in fast if algo is RecurrentTRPO else position == 0
+            marks = [] if in_fast else [pytest.mark.e2e]
             yield pytest.param(algo, case, id=f"{algo.__name__}-{case}", marks=marks)
 
 
