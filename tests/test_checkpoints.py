@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from sb3_pg import VanillaPG
-from sb3_pg.zoo.checkpoints import checkpoint_folder, read_state, save_checkpoint
+from sb3_pg.zoo.checkpoints import POINTER, checkpoint_folder, read_state, save_checkpoint
 from tests.helpers import wait_until
 
 BUDGET, FREQ = 40_960, 4_000
@@ -182,3 +182,18 @@ def test_finished_is_what_finished_json_says_not_a_final_zip(tmp_path):
     assert resumable_run(run.parent, "CartPole-v1") == run
     mark_finished(run, 64, 64)
     assert resumable_run(run.parent, "CartPole-v1") is None
+
+
+def test_a_packed_run_whose_pointer_was_replaced_mid_pack_is_not_whole(tmp_path):
+    # tarfile takes a file's size, then reads the file: a pointer replaced in between comes out cut short
+    from sb3_pg.experiments.cluster import _checkpoint_whole, pack, pack_running
+
+    run = tmp_path / "run" / "zoo" / "algo" / "env_1"
+    (run / "ckpt_1").mkdir(parents=True)
+    (run / "ckpt_1" / "model.zip").write_bytes(b"model")
+    (run / "ckpt_1" / "state.json").write_text("{}")
+    (run / POINTER).write_text('{"folder": "ckpt_1"}')
+    assert _checkpoint_whole(pack(tmp_path / "run"))
+    (run / POINTER).write_text('{"folder": "ckpt_')
+    assert not _checkpoint_whole(pack(tmp_path / "run"))
+    assert pack_running(tmp_path / "run", tries=2) is None

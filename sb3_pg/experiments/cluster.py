@@ -60,7 +60,10 @@ def _checkpoint_whole(data: bytes) -> bool:
         for pointer in pointers:
             extracted = archive.extractfile(pointer)
             assert extracted is not None
-            folder = str(Path(pointer).parent / json.loads(extracted.read())["folder"])
+            try:
+                folder = str(Path(pointer).parent / json.loads(extracted.read())["folder"])
+            except (ValueError, KeyError):  # replaced mid-pack: the archive holds its size of the new file, cut short
+                return False
             if not {f"{folder}/model.zip", f"{folder}/state.json"} <= names:
                 return False
     return True
