@@ -216,9 +216,9 @@ def test_the_checkpoint_sender_survives_files_changing_under_it(cluster, driver_
     sender = CheckpointSender(ray, store, "run|0", tmp_path, poll_seconds=0.05).start()
     stop = threading.Event()
     try:
-        # The error is kept and said, and the thread goes on
+        # A pointer that stays unreadable: packed again and again, then the error is kept and said, and the thread goes on
         wait_until(lambda: sender.errors, 60, what="an error kept")
-        assert "JSONDecodeError" in sender.errors[0]
+        assert "no whole checkpoint" in sender.errors[0]
 
         def rewrite() -> None:  # a log that changes size under the packer, all the time
             size = 0
