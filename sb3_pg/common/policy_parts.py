@@ -67,8 +67,13 @@ def register_critic_parts(policy_class: type, parts: CriticParts) -> None:
     _CRITIC_PARTS[policy_class] = parts
 
 
+def _registered_for(registry: dict[type, Any], policy: ActorCriticPolicy) -> Any:
+    """:return: what ``registry`` holds for the policy's class or its nearest base class, or ``None``"""
+    return next((registry[cls] for cls in type(policy).__mro__ if cls in registry), None)
+
+
 def _critic_parts(policy: ActorCriticPolicy) -> CriticParts | None:
-    return next((_CRITIC_PARTS[cls] for cls in type(policy).__mro__ if cls in _CRITIC_PARTS), None)
+    return _registered_for(_CRITIC_PARTS, policy)
 
 
 def critic_parameters(policy: ActorCriticPolicy) -> list[nn.Parameter]:
@@ -267,10 +272,8 @@ def register_actor_module(policy_class: type, module_class: type[ActorModule]) -
 
 def actor_module(policy: ActorCriticPolicy) -> ActorModule:
     """:return: the actor of ``policy`` as one module (:class:`ActorModule`, or the one registered for its class)"""
-    for cls in type(policy).__mro__:
-        if cls in _ACTOR_MODULES:
-            return _ACTOR_MODULES[cls](policy)
-    return ActorModule(policy)
+    module_class = _registered_for(_ACTOR_MODULES, policy) or ActorModule
+    return module_class(policy)
 
 
 def distribution_inputs(policy: ActorCriticPolicy, obs: Any) -> tuple[th.Tensor, ...]:
