@@ -3,9 +3,10 @@ Recurrent policies for VanillaPG, NPG and TRPO: what sb3-contrib's ``RecurrentPP
 
 Each recurrent algorithm is its feed-forward parent with :class:`RecurrentMixin` in front. The
 mixin builds sb3-contrib's ``RecurrentActorCriticPolicy`` (``MlpLstmPolicy``, ``CnnLstmPolicy``,
-``MultiInputLstmPolicy``) and its recurrent rollout buffers, collects with sb3-contrib's own
-recurrent rollout (the LSTM states carried across steps and batches, reset at episode starts,
-stored with each transition), and hands the policy step and the critic fit the batch as whole
+``MultiInputLstmPolicy``) and its recurrent rollout buffers, collects with the parents' batched
+rollout (the actor alone each step, its LSTM states carried across steps and batches, reset at
+episode starts, stored with each transition; the critic's LSTM run over the batch after the last
+step) or, with ``batched_rollout=False``, sb3-contrib's own, and hands the policy step and the critic fit the batch as whole
 padded sequences (:mod:`sb3_pg.common.recurrent`): the actor and the critic run their LSTMs over
 each sequence from its stored states, so the policy gradient, the surrogate, the KL, the
 Fisher-vector products, the line search and the critic's loss are those of the real steps through
@@ -15,6 +16,8 @@ time, and the Fisher's subsample is one of sequences. The parents' code does the
 import inspect
 from typing import Any, ClassVar, TypeVar
 
+import numpy as np
+import torch as th
 from gymnasium import spaces
 from sb3_contrib.common.recurrent.buffers import RecurrentDictRolloutBuffer, RecurrentRolloutBuffer
 from sb3_contrib.common.recurrent.policies import (
@@ -22,17 +25,30 @@ from sb3_contrib.common.recurrent.policies import (
     RecurrentActorCriticPolicy,
     RecurrentMultiInputActorCriticPolicy,
 )
+from sb3_contrib.common.recurrent.type_aliases import RNNStates
 from stable_baselines3.common.buffers import RolloutBuffer
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.policies import BasePolicy
-from stable_baselines3.common.type_aliases import MaybeCallback, RolloutBufferSamples
+from stable_baselines3.common.type_aliases import MaybeCallback, PyTorchObs, RolloutBufferSamples
+from stable_baselines3.common.utils import obs_as_tensor
 from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_pg.common.arguments import InvalidArgumentError, InvalidArgumentTypeError
 from sb3_pg.common.buffers import PGRecurrentDictRolloutBuffer, PGRecurrentRolloutBuffer, ValueTargetMixin
 from sb3_pg.common.critic import CriticBatch
 from sb3_pg.common.policy_gradient import PolicyGradientBase
-from sb3_pg.common.recurrent import initial_lstm_states, recurrent_ppo_rollout, sequence_samples
+from sb3_pg.common.policy_parts import actor_module
+from sb3_pg.common.recurrent import (
+    SequenceObservations,
+    SteppedActor,
+    critic_states_before_steps,
+    initial_lstm_states,
+    recurrent_ppo_rollout,
+    rollout_step,
+    sequence_samples,
+    transitions_as_sequences,
+)
+from sb3_pg.common.rollout import ActionSampler, buffer_tensors, stack_observations, write_values_and_log_probs
 from sb3_pg.common.surrogate import PolicyBatch
 from sb3_pg.npg import NPG
 from sb3_pg.trpo import TRPO
@@ -41,17 +57,10 @@ from sb3_pg.vpg import VanillaPG
 SelfRecurrent = TypeVar("SelfRecurrent", bound="RecurrentMixin")
 
 
-def _signature_of(parent: type) -> inspect.Signature:
-    """:return: ``parent``'s constructor signature with the recurrent default ``batched_rollout=False``
-    (what ``inspect.signature``, rl-zoo's hyperparameter check and the docs read)"""
-    signature = inspect.signature(parent)
-    return signature.replace(parameters=[p.replace(default=False) if p.name == "batched_rollout" else p
-                                         for p in signature.parameters.values()])
-
 #: What a recurrent algorithm refuses, with why: (argument, the value it must keep, the reason)
 _REFUSED: tuple[tuple[str, Any, str], ...] = (
-    ("batched_rollout", False, "the rollout is sb3-contrib's recurrent one (RecurrentPPO's), which carries the LSTM "
-                               "states from step to step with the whole policy at each step"),
+    ("overlap_critic_fit", False, "its critic's batches are sequences with their LSTM states, which the fit's worker "
+                                  "process does not take"),
     ("batch_episodes", None, "its batches are n_steps per env, stored as sequences with their LSTM states"),
     ("critic_time_feature", False, "its critic reads the observations through its LSTM, and no t / T"),
     ("fisher", "exact", "K-FAC factors nn.Linear and nn.Conv2d layers, not an LSTM"),
@@ -62,16 +71,17 @@ _REFUSED: tuple[tuple[str, Any, str], ...] = (
 class RecurrentMixin(PolicyGradientBase):
     """
     What a recurrent algorithm adds to its feed-forward parent (``class RecurrentTRPO(RecurrentMixin,
-    TRPO)``): sb3-contrib's recurrent policies and rollout buffers, its recurrent rollout, the batch
-    as whole sequences, and ``predict(obs, state, episode_start)`` with the LSTM states. Every
-    action space the parent takes, multiple envs, GAE, both critics' fits (L-BFGS on the whole
-    batch; Adam over minibatches of whole sequences, ``batch_size`` steps on average).
+    TRPO)``): sb3-contrib's recurrent policies and rollout buffers, the rollout with the LSTM states
+    (batched, or sb3-contrib's own), the batch as whole sequences, and ``predict(obs, state,
+    episode_start)`` with the LSTM states. Every action space the parent takes, multiple envs, GAE,
+    both critics' fits (L-BFGS on the whole batch; Adam over minibatches of whole sequences,
+    ``batch_size`` steps on average).
 
-    The parent's arguments, except: ``batched_rollout`` (``False``, the only rollout),
-    ``batch_episodes``, ``critic_time_feature``, ``value_fitter="kfac"`` and, for NPG and TRPO,
-    ``fisher="kfac"`` and ``cg_preconditioner="kfac"`` (K-FAC factors no LSTM): each refused with a
-    ``ValueError``. ``policy_kwargs`` takes sb3-contrib's ``lstm_hidden_size``, ``n_lstm_layers``,
-    ``shared_lstm``, ``enable_critic_lstm`` and ``lstm_kwargs``.
+    The parent's arguments, except: ``batch_episodes``, ``critic_time_feature``,
+    ``overlap_critic_fit``, ``value_fitter="kfac"`` and, for NPG and TRPO, ``fisher="kfac"`` and
+    ``cg_preconditioner="kfac"`` (K-FAC factors no LSTM): each refused with a ``ValueError``.
+    ``policy_kwargs`` takes sb3-contrib's ``lstm_hidden_size``, ``n_lstm_layers``, ``shared_lstm``,
+    ``enable_critic_lstm`` and ``lstm_kwargs``.
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {
@@ -81,8 +91,7 @@ class RecurrentMixin(PolicyGradientBase):
     }
     _policy_base: ClassVar[type[BasePolicy]] = RecurrentActorCriticPolicy
 
-    def __init__(self, policy: Any, env: Any, *args: Any, batched_rollout: bool = False, **kwargs: Any):
-        kwargs["batched_rollout"] = batched_rollout
+    def __init__(self, policy: Any, env: Any, *args: Any, **kwargs: Any):
         for name, kept, reason in _REFUSED:
             if name in kwargs and kwargs[name] != kept:
                 raise InvalidArgumentError(f"{type(self).__name__} takes no {name}={kwargs[name]!r}: {reason}")
@@ -122,6 +131,77 @@ class RecurrentMixin(PolicyGradientBase):
         # Carried from step to step and from batch to batch (reset by the episode starts), as RecurrentPPO's
         self._last_lstm_states = initial_lstm_states(policy, self.n_envs)
 
+    def _actor_input(self, env: VecEnv, obs_tensor: PyTorchObs) -> tuple[SequenceObservations, dict[str, np.ndarray]]:
+        # Each env's observation as a sequence of one step, from the actor's carried states (stored with the transition)
+        actor_states = self._last_lstm_states.pi
+        starts = th.as_tensor(self._last_episode_starts, dtype=th.float32, device=self.device)
+        stored = {"hidden_states_pi": actor_states[0].cpu().numpy(), "cell_states_pi": actor_states[1].cpu().numpy()}
+        return rollout_step(obs_tensor, starts, RNNStates(actor_states, actor_states)), stored
+
+    def _action_sampler(self) -> ActionSampler:
+        return ActionSampler(self.policy, actor=SteppedActor(actor_module(self.policy)))  # type: ignore[arg-type]
+
+    def _sample_actions(self, sampler: ActionSampler, actor_input: Any) -> np.ndarray:
+        actions = super()._sample_actions(sampler, actor_input)
+        actor = sampler.actor
+        assert isinstance(actor, SteppedActor) and actor.states is not None
+        # The critic's states stay those of the batch's start until the critic runs, after the last step
+        self._last_lstm_states = RNNStates(actor.states, self._last_lstm_states.vf)
+        return actions
+
+    @th.no_grad()
+    def _fill_values_and_log_probs(self, buffer: RolloutBuffer) -> None:
+        """
+        The batched rollout's pass after the last step: the critic's LSTM run over the batch from
+        the states it carried (its states before each step stored, as sb3-contrib's rollout stores
+        them), then the values and log-probabilities of every transition at once, each run as a
+        sequence of one step from its stored states (sb3-contrib's ``evaluate_actions``).
+        """
+        policy = self.policy
+        assert isinstance(policy, RecurrentActorCriticPolicy) and isinstance(buffer, (RecurrentRolloutBuffer,
+                                                                                      RecurrentDictRolloutBuffer))
+        obs, actions, _ = buffer_tensors(policy, buffer, self.action_space)
+        starts = th.as_tensor(buffer.episode_starts, dtype=th.float32, device=self.device)
+        if policy.lstm_critic is not None:
+            hidden, cell = critic_states_before_steps(policy, obs, starts, self._last_lstm_states.vf)
+            buffer.hidden_states_vf[:] = hidden[:-1].cpu().numpy()
+            buffer.cell_states_vf[:] = cell[:-1].cpu().numpy()
+            critic_states: tuple[th.Tensor, ...] = (hidden[-1], cell[-1])
+        else:  # sb3-contrib's critic then carries the actor's states (shared_lstm, or no critic LSTM)
+            buffer.hidden_states_vf[:] = buffer.hidden_states_pi
+            buffer.cell_states_vf[:] = buffer.cell_states_pi
+            critic_states = self._last_lstm_states.pi
+        self._last_lstm_states = RNNStates(self._last_lstm_states.pi, critic_states)
+        states = RNNStates(transitions_as_sequences((buffer.hidden_states_pi, buffer.cell_states_pi), self.device),
+                           transitions_as_sequences((buffer.hidden_states_vf, buffer.cell_states_vf), self.device))
+        values, log_probs, _ = policy.evaluate_actions(obs, actions, states, starts.reshape(-1))  # type: ignore[arg-type]
+        write_values_and_log_probs(buffer, values, log_probs)
+
+    @th.no_grad()
+    def _terminal_values(self, buffer: RolloutBuffer, index: tuple[list[int], list[int]], terminal_observations: list[Any],
+                         time_feature: np.ndarray | None) -> np.ndarray:
+        # Each s_T from the critic's states after its episode's last step (as sb3-contrib's rollout bootstraps)
+        assert isinstance(buffer, (RecurrentRolloutBuffer, RecurrentDictRolloutBuffer))
+        n_steps = buffer.buffer_size
+        last = self._last_lstm_states.vf
+
+        def after_step(stored: np.ndarray, final: th.Tensor) -> th.Tensor:
+            columns = [th.as_tensor(stored[row + 1][:, env], device=self.device) if row + 1 < n_steps else final[:, env]
+                       for row, env in zip(*index, strict=True)]
+            return th.stack(columns, dim=1)
+
+        states = (after_step(buffer.hidden_states_vf, last[0]), after_step(buffer.cell_states_vf, last[1]))
+        obs = obs_as_tensor(stack_observations(terminal_observations), self.device)
+        no_start = th.zeros(len(terminal_observations), device=self.device)
+        return self.policy.predict_values(obs, states, no_start).flatten().cpu().numpy()  # type: ignore[call-arg]
+
+    @th.no_grad()
+    def _last_values(self, new_obs: Any, dones: np.ndarray, time_feature: np.ndarray | None) -> th.Tensor:
+        # As sb3-contrib's rollout: the critic from its states after the last step, reset where an episode ended
+        starts = th.as_tensor(dones, dtype=th.float32, device=self.device)
+        return self.policy.predict_values(obs_as_tensor(new_obs, self.device), self._last_lstm_states.vf,  # type: ignore[call-arg]
+                                          starts)
+
     def _sb3_collect_rollouts(self, env: VecEnv, callback: BaseCallback, rollout_buffer: RolloutBuffer,
                               n_rollout_steps: int) -> bool:
         return recurrent_ppo_rollout(self, env, callback, rollout_buffer, n_rollout_steps)
@@ -157,7 +237,7 @@ class RecurrentVanillaPG(RecurrentMixin, VanillaPG):
     policy gradient through time, over whole sequences. VanillaPG's arguments, except those the mixin refuses.
     """
 
-    __signature__ = _signature_of(VanillaPG)
+    __signature__ = inspect.signature(VanillaPG)
 
     def learn(self, total_timesteps: int, callback: MaybeCallback = None, log_interval: int | None = 1,
               tb_log_name: str = "sb3pg_RecurrentVanillaPG", reset_num_timesteps: bool = True,
@@ -172,7 +252,7 @@ class RecurrentNPG(RecurrentMixin, NPG):
     except those the mixin refuses.
     """
 
-    __signature__ = _signature_of(NPG)
+    __signature__ = inspect.signature(NPG)
 
     def learn(self, total_timesteps: int, callback: MaybeCallback = None, log_interval: int | None = 1,
               tb_log_name: str = "sb3pg_RecurrentNPG", reset_num_timesteps: bool = True,
@@ -187,7 +267,7 @@ class RecurrentTRPO(RecurrentMixin, TRPO):
     states. TRPO's arguments, except those the mixin refuses.
     """
 
-    __signature__ = _signature_of(TRPO)
+    __signature__ = inspect.signature(TRPO)
 
     def learn(self, total_timesteps: int, callback: MaybeCallback = None, log_interval: int | None = 1,
               tb_log_name: str = "sb3pg_RecurrentTRPO", reset_num_timesteps: bool = True,

@@ -6,8 +6,10 @@ n_envs, n_steps and policy_kwargs), in alternating rounds, one torch thread::
 
     python scripts/recurrent_speed.py --env CartPoleNoVel-v1 --iterations 10 --rounds 2
 
-Prints one line per run: the algorithm, the round, the steps and the FPS (steps over the wall time
-of ``learn``, which includes the rollout, the update and the logs).
+Ours collect with their default batched rollout; ``--per-step`` also runs each of ours with
+``batched_rollout=False`` (sb3-contrib's rollout, the whole policy at every step). Prints one line
+per run: the algorithm, the round, the steps and the FPS (steps over the wall time of ``learn``,
+which includes the rollout, the update and the logs).
 """
 
 import argparse
@@ -45,8 +47,10 @@ def entry(algo: str, env_id: str) -> dict:
     return hyperparams
 
 
-def fps(algo: str, env_id: str, iterations: int, seed: int) -> tuple[int, float]:
+def fps(algo: str, env_id: str, iterations: int, seed: int, per_step: bool = False) -> tuple[int, float]:
     hyperparams = entry(algo, env_id)
+    if per_step:
+        hyperparams["batched_rollout"] = False
     normalize, n_envs = hyperparams.pop("normalize", False), hyperparams.pop("n_envs", 1)
     env = make_vec_env(env_id, n_envs=n_envs, seed=seed)
     if normalize:
@@ -64,12 +68,17 @@ def main() -> None:
     parser.add_argument("--algos", nargs="+", default=["sb3pg_trpo_lstm", "ppo_lstm"], choices=sorted(ALGOS))
     parser.add_argument("--iterations", type=int, default=10)
     parser.add_argument("--rounds", type=int, default=2)
+    parser.add_argument("--per-step", action="store_true", help="also each of ours with batched_rollout=False")
     args = parser.parse_args()
     th.set_num_threads(1)
     for round_ in range(args.rounds):
-        for algo in args.algos:
-            steps, rate = fps(algo, args.env, args.iterations, seed=round_)
-            print(f"{algo} {args.env} round {round_}: {steps} steps, {rate:.0f} FPS", flush=True)
+        runs = [(algo, False) for algo in args.algos]
+        if args.per_step:
+            runs += [(algo, True) for algo in args.algos if algo != "ppo_lstm"]
+        for algo, per_step in runs:
+            steps, rate = fps(algo, args.env, args.iterations, seed=round_, per_step=per_step)
+            label = f"{algo} (batched_rollout=False)" if per_step else algo
+            print(f"{label} {args.env} round {round_}: {steps} steps, {rate:.0f} FPS", flush=True)
 
 
 if __name__ == "__main__":

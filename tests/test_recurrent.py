@@ -174,19 +174,38 @@ def test_one_recurrent_trpo_update_equals_a_hand_assembled_one():
     th.testing.assert_close(step, 0.8**backtracks * scale * direction, rtol=2e-3, atol=2e-6)
 
 
-def test_rollout_equals_recurrent_ppos_per_step_collection():
-    kwargs = dict(n_steps=24, seed=0, policy_kwargs=dict(lstm_hidden_size=4))
-    ours = RecurrentTRPO("MlpLstmPolicy", make_vec_env("CartPole-v1", n_envs=2, seed=5), **kwargs)
-    theirs = RecurrentPPO("MlpLstmPolicy", make_vec_env("CartPole-v1", n_envs=2, seed=5), **kwargs)
+@pytest.mark.parametrize("batched_rollout", [True, False])
+@pytest.mark.parametrize("critic", [{}, {"shared_lstm": True, "enable_critic_lstm": False}, {"enable_critic_lstm": False}],
+                         ids=["critic-lstm", "shared-lstm", "critic-without-lstm"])
+def test_rollout_equals_recurrent_ppos_per_step_collection(batched_rollout, critic):
+    # Episodes cut by a 10-step time limit: the bootstrap V(s_T) runs from the critic's states after the step
+    kwargs = dict(n_steps=24, gamma=0.99, gae_lambda=0.95, seed=0, policy_kwargs=dict(lstm_hidden_size=4, **critic))
+    env_kwargs = dict(n_envs=2, seed=5, env_kwargs=dict(max_episode_steps=10))
+    ours = RecurrentTRPO("MlpLstmPolicy", make_vec_env("CartPole-v1", **env_kwargs), batched_rollout=batched_rollout,
+                         value_target="lambda_return", **kwargs)  # SB3's returns, advantages + values
+    theirs = RecurrentPPO("MlpLstmPolicy", make_vec_env("CartPole-v1", **env_kwargs), **kwargs)
     theirs.policy.load_state_dict(ours.policy.state_dict())
-    buffers = []
     for model in (ours, theirs):
         th.manual_seed(11)
-        buffers.append(collect_one_rollout(model).rollout_buffer)
-    for name in ("observations", "actions", "episode_starts", "log_probs", "values", "hidden_states_pi", "cell_states_pi",
-                 "hidden_states_vf", "cell_states_vf"):
-        np.testing.assert_array_equal(getattr(buffers[0], name), getattr(buffers[1], name), err_msg=name)
-    assert buffers[0].episode_starts[1:].any()  # the states were reset inside the rollout
+        collect_one_rollout(model)
+    for rollout in range(2):  # the second from the states the first left (carried from batch to batch)
+        buffers = (ours.rollout_buffer, theirs.rollout_buffer)
+        # What the actor alone decides, step by step: exactly the same
+        for name in ("observations", "actions", "episode_starts", "hidden_states_pi", "cell_states_pi"):
+            np.testing.assert_array_equal(getattr(buffers[0], name), getattr(buffers[1], name), err_msg=name)
+        # What the batched rollout computes after the last step, in other batches: the same to float rounding
+        for name in ("log_probs", "values", "hidden_states_vf", "cell_states_vf", "rewards", "returns", "advantages"):
+            np.testing.assert_allclose(getattr(buffers[0], name), getattr(buffers[1], name), rtol=1e-5, atol=1e-6,
+                                       err_msg=name)
+        for mine, sb3_contrib in zip(ours._last_lstm_states, theirs._last_lstm_states, strict=True):
+            for state, expected in zip(mine, sb3_contrib, strict=True):
+                th.testing.assert_close(state, expected, rtol=1e-5, atol=1e-6)
+        if rollout == 0:
+            assert buffers[0].episode_starts[1:].any()  # the states were reset inside the rollout
+            assert (buffers[0].rewards != 1.0).any()  # a time limit's bootstrap: r + gamma V(s_T)
+            for model in (ours, theirs):
+                th.manual_seed(12)
+                model.collect_rollouts(model.env, model._init_callback(None), model.rollout_buffer, model.n_steps)
 
 
 def test_save_load_and_predict_with_lstm_states(tmp_path):
@@ -276,7 +295,7 @@ def test_same_seed_same_result(algo):
 
 
 @pytest.mark.parametrize("kwargs, message", [
-    ({"batched_rollout": True}, "batched_rollout=True"),
+    ({"overlap_critic_fit": True}, "overlap_critic_fit=True"),
     ({"batch_episodes": 4}, "batch_episodes=4"),
     ({"critic_time_feature": True}, "critic_time_feature=True"),
     ({"value_fitter": "kfac"}, "value_fitter='kfac'"),

@@ -14,7 +14,6 @@ from gymnasium import spaces
 from stable_baselines3.common.buffers import RolloutBuffer
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
-from stable_baselines3.common.policies import ActorCriticPolicy
 from stable_baselines3.common.type_aliases import PyTorchObs
 from stable_baselines3.common.utils import obs_as_tensor
 from stable_baselines3.common.vec_env import VecEnv
@@ -30,29 +29,6 @@ from sb3_pg.common.rollout import (
     predict_values,
     stack_observations,
 )
-
-
-def add_timeout_bootstraps(
-    policy: ActorCriticPolicy,
-    rewards: np.ndarray,
-    index: Any,
-    terminal_observations: list[Any],
-    time_feature: np.ndarray | None,
-    gamma: float,
-) -> None:
-    """
-    SB3's bootstrap where a time limit cut an episode, ``r += gamma * V(s_T)``, for all such
-    episodes of a batch with one pass of the critic.
-
-    :param policy: The policy whose critic gives ``V``
-    :param rewards: The batch's rewards, changed in place
-    :param index: Where in ``rewards`` each cut episode's last reward is (a numpy index)
-    :param terminal_observations: Each cut episode's ``s_T``, in the order of ``index``
-    :param time_feature: ``t / T`` of each ``s_T``, for a critic that reads it; else ``None``
-    :param gamma: Discount factor
-    """
-    values = predict_values(policy, stack_observations(terminal_observations), policy.device, time_feature)
-    rewards[index] += gamma * values.cpu().numpy()
 
 
 class CriticAfterSteps(OnPolicyAlgorithm):
@@ -79,6 +55,10 @@ class CriticAfterSteps(OnPolicyAlgorithm):
         """:return: what samples each step's actions from :meth:`_actor_input`'s output, with the actor alone"""
         return ActionSampler(self.policy)
 
+    def _sample_actions(self, sampler: ActionSampler, actor_input: Any) -> np.ndarray:
+        """:return: this step's actions, sampled with the actor alone (a recurrent algorithm also carries its LSTM states here)"""
+        return sampler(actor_input).cpu().numpy()
+
     def _policy_actions(self, actor_input: Any) -> np.ndarray:
         """:return: ``policy(obs)``'s actions (SB3's per-step forward pass) for this step's actor input"""
         with th.no_grad():
@@ -87,6 +67,23 @@ class CriticAfterSteps(OnPolicyAlgorithm):
     def _fill_values_and_log_probs(self, buffer: RolloutBuffer) -> None:
         """The critic's values and the stored actions' log-probabilities of a full buffer, in one pass."""
         fill_values_and_log_probs(self.policy, buffer, self.action_space)
+
+    def _terminal_values(self, buffer: RolloutBuffer, index: tuple[list[int], list[int]], terminal_observations: list[Any],
+                         time_feature: np.ndarray | None) -> np.ndarray:
+        """
+        The critic's ``V(s_T)`` of the episodes a time limit cut, for SB3's bootstrap ``r += gamma V(s_T)``,
+        in one pass (called after :meth:`_fill_values_and_log_probs`).
+
+        :param buffer: The batch's buffer
+        :param index: Each cut episode's last transition in the buffer: (rows, envs)
+        :param terminal_observations: Each cut episode's ``s_T``, in the order of ``index``
+        :param time_feature: ``t / T`` of each ``s_T``, for a critic that reads it; else ``None``
+        """
+        return predict_values(self.policy, stack_observations(terminal_observations), self.device, time_feature).cpu().numpy()
+
+    def _last_values(self, new_obs: Any, dones: np.ndarray, time_feature: np.ndarray | None) -> th.Tensor:
+        """:return: the critic's values of the observations after the batch's last step (GAE's bootstrap)"""
+        return predict_values(self.policy, new_obs, self.device, time_feature)
 
 
 class BatchedRolloutMixin(CriticAfterSteps):
@@ -127,7 +124,7 @@ class BatchedRolloutMixin(CriticAfterSteps):
                 self.policy.reset_noise(env.num_envs)
             obs_tensor = obs_as_tensor(self._last_obs, self.device)  # type: ignore[arg-type]
             actor_input, extras = self._actor_input(env, obs_tensor)
-            actions = sampler(actor_input).cpu().numpy()
+            actions = self._sample_actions(sampler, actor_input)
             clipped_actions = env_actions(self.policy, self.action_space, actions, clip=self.clip_actions)
             new_obs, rewards, dones, infos = env.step(clipped_actions)
             self.num_timesteps += env.num_envs
@@ -154,9 +151,10 @@ class BatchedRolloutMixin(CriticAfterSteps):
         self._fill_values_and_log_probs(rollout_buffer)
         if timeouts:
             rows, envs, terminal, terminal_steps = zip(*timeouts, strict=True)
-            add_timeout_bootstraps(self.policy, rollout_buffer.rewards, (list(rows), list(envs)), list(terminal),
-                                   clock.time(np.array(terminal_steps)), self.gamma)
-        values = predict_values(self.policy, new_obs, self.device, clock.time())  # type: ignore[arg-type]
+            index = (list(rows), list(envs))
+            rollout_buffer.rewards[index] += self.gamma * self._terminal_values(
+                rollout_buffer, index, list(terminal), clock.time(np.array(terminal_steps)))
+        values = self._last_values(new_obs, dones, clock.time())
         log_probs = th.as_tensor(rollout_buffer.log_probs[-1])
         rollout_buffer.compute_returns_and_advantage(last_values=values, dones=dones)
         callback.update_locals(locals())
@@ -238,7 +236,7 @@ class EpisodeBatchMixin(CriticAfterSteps):
                 self.policy.reset_noise(n_envs)
             obs_tensor = obs_as_tensor(self._last_obs, self.device)  # type: ignore[arg-type]
             actor_input, extras = self._actor_input(env, obs_tensor)
-            actions = sampler(actor_input).cpu().numpy() if self.batched_rollout else self._policy_actions(actor_input)
+            actions = self._sample_actions(sampler, actor_input) if self.batched_rollout else self._policy_actions(actor_input)
             clipped_actions = env_actions(self.policy, self.action_space, actions, clip=self.clip_actions)
             new_obs, rewards, dones, infos = env.step(clipped_actions)
             self.num_timesteps += n_envs
@@ -311,8 +309,8 @@ class EpisodeBatchMixin(CriticAfterSteps):
         if steps.terminal:
             row_of = {(int(t), int(e)): row for row, (e, t) in enumerate(order)}
             rows = [row_of[key] for key in steps.terminal]
-            add_timeout_bootstraps(self.policy, rewards, rows, list(steps.terminal.values()),
-                                   clock.time(episode_steps[rows] + 1), self.gamma)
+            rewards[rows] += self.gamma * self._terminal_values(buffer, (rows, [0] * len(rows)), list(steps.terminal.values()),
+                                                                clock.time(episode_steps[rows] + 1))
         buffer.rewards[:, 0] = rewards
         # Every episode is complete: the step after the last one is an episode start
         buffer.compute_returns_and_advantage(last_values=th.zeros(1), dones=np.ones(1, dtype=bool))

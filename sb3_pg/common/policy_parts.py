@@ -247,9 +247,13 @@ class ActorModule(nn.Module):
             argument order: logits for Categorical, MultiCategorical and Bernoulli;
             ``(mean, log_std)`` for a diagonal Gaussian; ``(mean, log_std, latent_sde)`` for gSDE
         """
+        return self.head(self.trunk(obs))
+
+    def head(self, trunk_output: th.Tensor) -> tuple[th.Tensor, ...]:
+        """:return: :meth:`forward`'s output from the trunk's (what ``mlp_extractor.policy_net`` reads)"""
         policy = self._policy
         # forward_actor runs through self.policy_net: the same module object
-        latent_pi = policy.mlp_extractor.forward_actor(self.trunk(obs))
+        latent_pi = policy.mlp_extractor.forward_actor(trunk_output)
         mean_actions = self.action_net(latent_pi)
         # log_std is read from this module, where torch.func substitutes it
         if isinstance(policy.action_dist, (StateDependentNoiseDistribution, DiagGaussianDistribution)):

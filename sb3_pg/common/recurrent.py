@@ -17,6 +17,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
 import torch as th
 from sb3_contrib.common.recurrent.policies import RecurrentActorCriticPolicy
 from sb3_contrib.common.recurrent.type_aliases import RNNStates
@@ -31,7 +32,7 @@ from torch import nn
 from sb3_pg.common.policy_parts import ActorModule, CriticParts, _features, register_actor_module, register_critic_parts
 
 
-def _pair(states: tuple[th.Tensor, ...]) -> tuple[th.Tensor, th.Tensor]:
+def _pair(states: Any) -> tuple[th.Tensor, th.Tensor]:
     """:return: an LSTM's (hidden, cell) states as sb3-contrib's ``_process_sequence`` takes them"""
     return states[0], states[1]
 
@@ -160,12 +161,79 @@ class RecurrentActorModule(ActorModule):
         super().__init__(policy)
         self.lstm_actor = policy.lstm_actor
 
-    def trunk(self, obs: SequenceObservations) -> th.Tensor:  # type: ignore[override]
+    def sequence(self, obs: SequenceObservations) -> tuple[th.Tensor, tuple[th.Tensor, th.Tensor]]:
+        """:return: the actor's LSTM outputs at every step of the padded sequences, and its states after them"""
         features = super().trunk(obs.observations)
         # _process_sequence calls the LSTM it is given: this module's (torch.func substitutes its parameters)
-        latent, _ = RecurrentActorCriticPolicy._process_sequence(features, _pair(obs.lstm_states.pi), obs.episode_starts,
-                                                                 self.lstm_actor)
+        latent, states = RecurrentActorCriticPolicy._process_sequence(features, _pair(obs.lstm_states.pi), obs.episode_starts,
+                                                                      self.lstm_actor)
+        return latent, _pair(states)  # (sb3-contrib annotates the states as one tensor)
+
+    def trunk(self, obs: SequenceObservations) -> th.Tensor:  # type: ignore[override]
+        latent, _ = self.sequence(obs)
         return latent[obs.mask]
+
+
+class SteppedActor:
+    """
+    The recurrent actor one rollout step at a time, for :class:`~sb3_pg.common.rollout.ActionSampler`:
+    it reads each env's observation as a sequence of one step (:func:`rollout_step`), with the LSTM
+    states the step starts from, and keeps the states after it in :attr:`states` (what the next
+    step starts from). The same operations as ``RecurrentActorCriticPolicy.forward``'s actor half.
+    """
+
+    def __init__(self, module: RecurrentActorModule):
+        self.module = module
+        #: The actor's LSTM states after the last step, ``None`` before the first
+        self.states: tuple[th.Tensor, th.Tensor] | None = None
+
+    def __call__(self, step: SequenceObservations) -> tuple[th.Tensor, ...]:
+        latent, self.states = self.module.sequence(step)
+        return self.module.head(latent)
+
+
+def rollout_step(obs: PyTorchObs, episode_starts: th.Tensor, lstm_states: RNNStates) -> SequenceObservations:
+    """:return: one rollout step of ``n_envs`` envs as sequences of one step each, from the states they carry"""
+    mask = th.ones(episode_starts.shape[0], dtype=th.bool, device=episode_starts.device)
+    return SequenceObservations(obs, episode_starts, mask, lstm_states)
+
+
+def critic_states_before_steps(policy: RecurrentActorCriticPolicy, obs: PyTorchObs, episode_starts: th.Tensor,
+                               start: tuple[th.Tensor, ...]) -> tuple[th.Tensor, th.Tensor]:
+    """
+    The critic's LSTM states before each step of a batch and after its last, run after the
+    rollout from the states it started from, reset at episode starts: what sb3-contrib's rollout
+    computes step by step with the whole policy.
+
+    :param policy: A policy with its own critic LSTM (``lstm_critic``)
+    :param obs: The batch's observations, flat in step-major order (``n_steps * n_envs`` rows)
+    :param episode_starts: ``(n_steps, n_envs)``, 1.0 where an observation starts an episode
+    :param start: The critic's (hidden, cell) states before the first step, ``(n_layers, n_envs, hidden)``
+    :return: hidden and cell states, each ``(n_steps + 1, n_layers, n_envs, hidden)``
+    """
+    assert policy.lstm_critic is not None
+    extractor = policy.features_extractor if policy.share_features_extractor else policy.vf_features_extractor
+    n_steps = episode_starts.shape[0]
+    # The features of the whole batch at once; only the LSTM goes step by step
+    features = _features(policy, obs, extractor).reshape(n_steps, episode_starts.shape[1], -1)
+    states = _pair(start)
+    hidden, cell = [states[0]], [states[1]]
+    for t in range(n_steps):
+        _, after = policy._process_sequence(features[t], states, episode_starts[t], policy.lstm_critic)
+        states = _pair(after)
+        hidden.append(states[0])
+        cell.append(states[1])
+    return th.stack(hidden), th.stack(cell)
+
+
+def transitions_as_sequences(states: tuple[np.ndarray, ...], device: th.device) -> tuple[th.Tensor, ...]:
+    """
+    :param states: LSTM states as a recurrent buffer stores them, ``(n_steps, n_layers, n_envs, hidden)`` each
+    :return: the same as the states of ``n_steps * n_envs`` sequences of one step each, in step-major
+        order, ``(n_layers, n_steps * n_envs, hidden)``: each transition run alone from its stored states
+    """
+    return tuple(th.as_tensor(np.ascontiguousarray(state.swapaxes(0, 1)).reshape(state.shape[1], -1, state.shape[3]),
+                              device=device) for state in states)
 
 
 register_actor_module(RecurrentActorCriticPolicy, RecurrentActorModule)
