@@ -18,7 +18,6 @@ from typing import Any, ClassVar, TypeVar
 
 import numpy as np
 import torch as th
-from gymnasium import spaces
 from sb3_contrib.common.recurrent.buffers import RecurrentDictRolloutBuffer, RecurrentRolloutBuffer
 from sb3_contrib.common.recurrent.policies import (
     RecurrentActorCriticCnnPolicy,
@@ -34,8 +33,7 @@ from stable_baselines3.common.utils import obs_as_tensor
 from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_pg.common.arguments import InvalidArgumentError, InvalidArgumentTypeError
-from sb3_pg.common.buffers import PGRecurrentDictRolloutBuffer, PGRecurrentRolloutBuffer, ValueTargetMixin
-from sb3_pg.common.critic import CriticBatch
+from sb3_pg.common.buffers import PGRecurrentDictRolloutBuffer, PGRecurrentRolloutBuffer
 from sb3_pg.common.policy_gradient import PolicyGradientBase
 from sb3_pg.common.policy_parts import actor_module
 from sb3_pg.common.recurrent import (
@@ -49,7 +47,6 @@ from sb3_pg.common.recurrent import (
     transitions_as_sequences,
 )
 from sb3_pg.common.rollout import ActionSampler, buffer_tensors, stack_observations, write_values_and_log_probs
-from sb3_pg.common.surrogate import PolicyBatch
 from sb3_pg.npg import NPG
 from sb3_pg.trpo import TRPO
 from sb3_pg.vpg import VanillaPG
@@ -100,19 +97,18 @@ class RecurrentMixin(PolicyGradientBase):
                                        f"nn.Conv2d layers, not the critic's LSTM; use 'lbfgs' or 'adam'")
         super().__init__(policy, env, *args, **kwargs)
 
+    @staticmethod
+    def _default_rollout_buffer_class(dict_observations: bool) -> type[RolloutBuffer]:
+        return PGRecurrentDictRolloutBuffer if dict_observations else PGRecurrentRolloutBuffer
+
     def _setup_rollout_buffer(self) -> None:
         buffer_class = self.rollout_buffer_class
-        if buffer_class is None:
-            dict_observations = isinstance(self.observation_space, spaces.Dict)
-            self.rollout_buffer_class = PGRecurrentDictRolloutBuffer if dict_observations else PGRecurrentRolloutBuffer
-        elif not issubclass(buffer_class, (RecurrentRolloutBuffer, RecurrentDictRolloutBuffer)):
+        if buffer_class is not None and not issubclass(buffer_class, (RecurrentRolloutBuffer, RecurrentDictRolloutBuffer)):
             raise InvalidArgumentTypeError(
                 f"{type(self).__name__} stores each transition's LSTM states: rollout_buffer_class must derive from "
                 f"sb3-contrib's RecurrentRolloutBuffer or RecurrentDictRolloutBuffer, got {buffer_class.__name__}"
             )
-        assert self.rollout_buffer_class is not None
-        if issubclass(self.rollout_buffer_class, ValueTargetMixin):
-            self.rollout_buffer_kwargs = {**self.rollout_buffer_kwargs, "value_target": self.value_target}
+        self._choose_rollout_buffer_class()
         # Built in _setup_model, once the policy's LSTM (its layers and size) exists
         self.rollout_buffer = None  # type: ignore[assignment]
 
@@ -206,11 +202,9 @@ class RecurrentMixin(PolicyGradientBase):
                               n_rollout_steps: int) -> bool:
         return recurrent_ppo_rollout(self, env, callback, rollout_buffer, n_rollout_steps)
 
-    def _policy_batch(self, data: RolloutBufferSamples) -> tuple[PolicyBatch, dict[str, Any]]:
-        return super()._policy_batch(sequence_samples(data))
-
-    def _critic_batch(self, data: RolloutBufferSamples) -> CriticBatch:
-        return super()._critic_batch(sequence_samples(data))
+    def _training_samples(self) -> RolloutBufferSamples:
+        # sb3-contrib's padded sequences, as the policy step and the critic fit read them (built once an update)
+        return sequence_samples(super()._training_samples())
 
     def predict(
         self,

@@ -337,13 +337,18 @@ class RolloutCollection(BatchedRolloutMixin, EpisodeBatchMixin):
         """:return: the rollout buffer class where none is given"""
         return PGDictRolloutBuffer if dict_observations else PGRolloutBuffer
 
-    def _setup_rollout_buffer(self) -> None:
-        """The rollout buffer of ``n_steps`` per env (SB3's, with our value targets); none where batches are episodes."""
+    def _choose_rollout_buffer_class(self) -> None:
+        """The rollout buffer class (the default where none is given) and, for ours, the value-target arguments."""
         if self.rollout_buffer_class is None:
             self.rollout_buffer_class = self._default_rollout_buffer_class(isinstance(self.observation_space, spaces.Dict))
         if issubclass(self.rollout_buffer_class, ValueTargetMixin):
             self.rollout_buffer_kwargs = {**self.rollout_buffer_kwargs, "value_target": self.value_target,
                                           "time_feature": self.critic_time_feature}
+
+    def _setup_rollout_buffer(self) -> None:
+        """The rollout buffer of ``n_steps`` per env (SB3's, with our value targets); none where batches are episodes."""
+        self._choose_rollout_buffer_class()
+        assert self.rollout_buffer_class is not None
         if self.batch_episodes is None:
             self.rollout_buffer = self.rollout_buffer_class(
                 self.n_steps, self.observation_space, self.action_space, device=self.device,

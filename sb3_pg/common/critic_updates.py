@@ -142,6 +142,10 @@ class BaselineFitMixin(OnPolicyAlgorithm):
         self._finish_critic_fit()
         super().set_parameters(load_path_or_dict, exact_match=exact_match, device=device)
 
+    def _training_samples(self) -> RolloutBufferSamples:
+        """:return: the whole rollout buffer as one batch, what the policy step and the critic fit read"""
+        return next(self.rollout_buffer.get(batch_size=None))
+
     def _critic_batch(self, data: RolloutBufferSamples) -> CriticBatch:
         """:return: the critic fit's batch of this update, with the settings as they are now"""
         return self.critic_updates.batch(data, self._schedule_progress, self.n_critic_updates, self.batch_size,
@@ -155,7 +159,7 @@ class BaselineFitMixin(OnPolicyAlgorithm):
         :return: the fit's logs
         """
         if batch is None:
-            batch = self._critic_batch(next(self.rollout_buffer.get(batch_size=None)))
+            batch = self._critic_batch(self._training_samples())
         return self._record_critic_fit(self.critic_updates.fit.fit_batch(batch))
 
     def _record_critic_fit(self, logs: dict[str, Any]) -> dict[str, Any]:

@@ -277,7 +277,7 @@ class PolicyGradientBase(LearningRateMixin, ReturnScalingMixin, BaselineFitMixin
         """
         self._finish_critic_fit()  # none is pending here, unless train() is called twice in a row
         self.policy.set_training_mode(True)
-        data = next(self.rollout_buffer.get(batch_size=None))
+        data = self._training_samples()
         batch, logs = self._policy_batch(data)
         logs.update(self._guarded_policy_step(batch, math.isfinite(logs["policy_loss"])))
         # Of the baseline the advantages were computed with (thesis eq. 2.14), before it is refitted
