@@ -6,8 +6,8 @@ mixin builds sb3-contrib's ``RecurrentActorCriticPolicy`` (``MlpLstmPolicy``, ``
 ``MultiInputLstmPolicy``) and its recurrent rollout buffers, collects with the parents' batched
 rollout (the actor alone each step, its LSTM states carried across steps and batches, reset at
 episode starts, stored with each transition; the critic's LSTM run over the batch after the last
-step) or, with ``batched_rollout=False``, sb3-contrib's own, and hands the policy step and the critic fit the batch as whole
-padded sequences (:mod:`sb3_pg.common.recurrent`): the actor and the critic run their LSTMs over
+step) or, with ``batched_rollout=False``, sb3-contrib's own, and hands the policy step and the
+critic fit the batch as whole padded sequences (:mod:`sb3_pg.common.recurrent`): the actor and the critic run their LSTMs over
 each sequence from its stored states, so the policy gradient, the surrogate, the KL, the
 Fisher-vector products, the line search and the critic's loss are those of the real steps through
 time, and the Fisher's subsample is one of sequences. The parents' code does the rest unchanged.
