@@ -32,6 +32,7 @@ def block(clone: Path, where: str) -> tuple[str, str]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("blocks", nargs="+", metavar="FILE:LINE")
+    parser.add_argument("--show", type=int, default=0, metavar="N", help="print the last N lines of each passing block's output")
     args = parser.parse_args()
     activate = f". {Path(sys.executable).parent / 'activate'}"
     with tempfile.TemporaryDirectory() as folder:
@@ -49,6 +50,8 @@ def main() -> None:
             print(f"{where} ({language}): exit {done.returncode}, {time.time() - started:.0f} s", flush=True)
             if done.returncode:
                 print("    " + (done.stdout + done.stderr)[-1500:].replace("\n", "\n    "), flush=True)
+            elif args.show:  # what a user sees at its end
+                print("    " + "\n    ".join(done.stdout.splitlines()[-args.show:]), flush=True)
 
 
 if __name__ == "__main__":
