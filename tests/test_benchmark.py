@@ -266,7 +266,8 @@ def test_speed_at_an_entry_translates_it_for_sb3_contrib_and_times_every_phase()
     assert times["n_envs"] == 1 and times["n_steps"] == 64
     # Each phase inside the run it is part of, all positive; the env-only floor below every rollout
     assert times["sequential_rollout"] > times["batch_pass"] > 0 and times["gae"] > 0
-    assert times["sequential_train"] >= times["policy_gradient"] + times["policy_step"] + times["critic_fit"]
+    # The three phases are timed inside the train() call they are part of (medians of sums need not order)
+    assert times["train_other"] >= 0 and times["sequential_train"] > times["policy_step"] > 0
     assert 0 < times["env_only"] < min(times["sequential_rollout"], times["ours_rollout"], times["contrib_rollout"])
     # (medians of their own: with a 2-epoch critic the two are too close to order)
     assert times["contrib_train"] > 0 and times["contrib_policy_step"] > 0

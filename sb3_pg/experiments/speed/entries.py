@@ -146,6 +146,8 @@ def _entry_times(algo: str, env_id: str, rounds: int, seed: int, folder: str, ov
             row.update(_after_last_step(sequential))
             row["sequential_train"] = timed(sequential.train)
             row.update(phases.seconds)
+            # What train() spends outside its three phases (logs, explained variance), within the same call
+            row["train_other"] = row["sequential_train"] - sum(phases.seconds.values())
         for row in rows:
             row["contrib_rollout"] = rollout(theirs)
             row["contrib_policy_step"] = contrib_policy_step(theirs)
