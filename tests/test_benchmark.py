@@ -317,7 +317,36 @@ def test_algos_times_envs_with_a_config_folder(tmp_path, monkeypatch):
         main(["--algos", "trpo", "--out", str(tmp_path / "out")])
 
 
-def _manual_returns(model, env_id, seed, n_episodes, obs_rms=None, clip_obs=10.0, epsilon=1e-8, rescaled=False):
+@pytest.mark.e2e
+def test_evaluation_of_a_recurrent_run_on_an_rl_zoo_env(tmp_path):
+    # rl-zoo registers its own envs (the velocity-free ones) in the process that imports it: the
+    # benchmark's evaluation needs them in its own process too (a fresh one here, as a user runs it)
+    import pickle
+
+    import rl_zoo3.import_envs  # noqa: F401  (this process's oracle makes the env too)
+    from rl_zoo3.utils import ALGOS
+
+    from sb3_pg.zoo import register
+
+    spec = "sb3pg_vpg_lstm:CartPoleNoVel-v1+n_envs=1+n_steps=64"
+    done = subprocess.run([sys.executable, "-m", "sb3_pg", "benchmark", "--runs", spec, "--seeds", "3", "-n", "128",
+                           "--out", str(tmp_path), "--eval-episodes", "3", "--keep-runs"],
+                          capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+    parsed = parse_spec(spec)
+    folder = run_folder(tmp_path, parsed, 3)
+    evaluation = json.loads((folder / "evaluation.json").read_text())
+    register()
+    (model_path,) = folder.glob(f"zoo/*/*/{parsed.env}.zip")
+    model = ALGOS[parsed.algo].load(model_path, device="cpu")
+    obs_rms = pickle.loads((model_path.parent / parsed.env / "vecnormalize.pkl").read_bytes()).obs_rms
+    # The LSTM states carried through each episode and reset at its start
+    expected = _manual_returns(model, parsed.env, 10_000 + 3, 3, obs_rms, recurrent=True)
+    np.testing.assert_allclose(evaluation["returns"], expected, rtol=1e-5)
+
+
+def _manual_returns(model, env_id, seed, n_episodes, obs_rms=None, clip_obs=10.0, epsilon=1e-8, rescaled=False,
+                    recurrent=False):
     # An independent evaluation: a plain gymnasium loop, the VecEnv's seeding (seed, then no reseed)
     import gymnasium as gym
 
@@ -325,11 +354,15 @@ def _manual_returns(model, env_id, seed, n_episodes, obs_rms=None, clip_obs=10.0
     returns = []
     for episode in range(n_episodes):
         obs, _ = env.reset(seed=seed if episode == 0 else None)
-        total, done = 0.0, False
+        total, done, state, start = 0.0, False, None, True
         while not done:
             if obs_rms is not None:
                 obs = np.clip((obs - obs_rms.mean) / np.sqrt(obs_rms.var + epsilon), -clip_obs, clip_obs).astype(np.float32)
-            action, _ = model.predict(obs, deterministic=True)
+            if recurrent:
+                action, state = model.predict(obs, state=state, episode_start=np.array([start]), deterministic=True)
+                start = False
+            else:
+                action, _ = model.predict(obs, deterministic=True)
             if rescaled:  # from the model's [-1, 1] to the env's box
                 low, high = env.action_space.low, env.action_space.high
                 action = low + (np.asarray(action) + 1.0) * 0.5 * (high - low)

@@ -136,6 +136,7 @@ def evaluate_run(out: Path, spec: Spec, seed: int, n_episodes: int) -> dict:
         peer_returns, peer_lengths = evaluate(peer_folder(folder / "zoo", spec.algo, spec.env), n_episodes,
                                               EVALUATION_SEED_OFFSET + seed)
         return _write_evaluation(path, n_episodes, peer_returns, peer_lengths)
+    import rl_zoo3.import_envs  # noqa: F401  (rl-zoo's own envs, e.g. CartPoleNoVel-v1: the run registered them in its process)
     import yaml
     from rl_zoo3.utils import ALGOS, get_wrapper_class
     from stable_baselines3.common.env_util import make_vec_env
