@@ -2,13 +2,19 @@
 # Translated from rl-zoo 2.9.2's tuned RecurrentPPO entries (rl_zoo3/hyperparams/ppo_lstm.yml), its
 # POMDP tasks (rl_zoo3 registers them: the observation without its velocities, MaskVelocityWrapper).
 # Kept as they are: the env (normalize, n_envs, n_timesteps, the policy and its policy_kwargs, gSDE),
-# the batch (n_steps), gamma and gae_lambda; PPO's advantage normalisation and TD(lambda) value
+# the batch (n_steps; PendulumNoVel's excepted, below), gamma and gae_lambda; PPO's advantage normalisation and TD(lambda) value
 # target (normalize_advantage, value_target: lambda_return: what RecurrentPPO does).
 # PPO's learning_rate, n_epochs and batch_size drive one Adam over actor and critic; here the critic
 # has its own fit, value_fitter: 'adam', with PPO's rate, epochs and minibatch size (critic_learning_rate,
 # n_critic_updates, batch_size; minibatches of whole sequences). The policy step is NPG's KL-normalised step, target_kl 0.01 (as sb3-contrib's TRPO's trust
 # region), without the line search.
 # Dropped (no such thing here): clip_range, ent_coef, vf_coef, max_grad_norm.
+# PendulumNoVel-v1's batch is not ppo_lstm.yml's: its 4 envs x 1024 steps leave a trust-region method
+# 25 policy steps in the 1e5-step budget, where PPO takes 10 epochs of minibatch steps on each batch;
+# RecurrentTRPO ended at -976 and -952 (seeds 0, 1) with it. RecurrentTRPO tuned on seeds 10 and 11 (not the
+# benchmark's 0-4; docs/benchmarks/recurrent_tuning), the final AverageReturn: n_steps 256 (100 policy steps) -262 / -243,
+# 256 with target_kl 0.03 -286 / -282, 512 with target_kl 0.03 -282 / -241, 1024 with target_kl 0.05
+# -312 / -333; n_steps 256 for all three algorithms here (they share the batch) and the feed-forward entry.
 # LunarLanderContinuousNoVel: ppo_lstm.yml's entry names -v2; gymnasium 1.x has -v3 (rl_zoo3 registers
 # LunarLanderContinuousNoVel-v3), with the same settings (ppo_lstm.yml's lunar defaults, PPO's default rate 3e-4).
 
@@ -22,7 +28,7 @@ PendulumNoVel-v1:
   n_envs: 4
   n_timesteps: !!float 1e5
   policy: 'MlpLstmPolicy'
-  n_steps: 1024
+  n_steps: 256  # ppo_lstm.yml's 1024: see the header
   gae_lambda: 0.95
   gamma: 0.9
   use_sde: true

@@ -3,6 +3,7 @@
 # Each entry is zoo_hyperparams/sb3pg_trpo_lstm.yml's (translated from rl-zoo's ppo_lstm.yml) with the
 # LSTM taken out: MlpPolicy, the same MLP heads (net_arch, activation, ortho_init, log_std_init), batch,
 # critic fit and trust region.
+# PendulumNoVel-v1: n_steps 256, as the recurrent entries (zoo_hyperparams/sb3pg_trpo_lstm.yml says why).
 
 # any env without an entry
 default:
@@ -14,7 +15,7 @@ PendulumNoVel-v1:
   n_envs: 4
   n_timesteps: !!float 1e5
   policy: 'MlpPolicy'
-  n_steps: 1024
+  n_steps: 256  # ppo_lstm.yml's 1024: see the header
   gae_lambda: 0.95
   gamma: 0.9
   use_sde: true
