@@ -197,6 +197,8 @@ NOVEL=(CartPoleNoVel-v1 PendulumNoVel-v1 MountainCarContinuousNoVel-v0 LunarLand
 for ENV in "${NOVEL[@]}"; do
   sb3-pg benchmark --out $B/recurrent --n-jobs $JOBS --seeds 0 1 2 3 4 --x-axis timesteps --eval-episodes 10 \
     --checkpoint-freq 100000 --runs "sb3pg_trpo_lstm:$ENV" "sb3pg_npg_lstm:$ENV" "sb3pg_vpg_lstm:$ENV" "ppo_lstm:$ENV" \
-    "sb3pg_trpo:$ENV@$Z/sb3pg_trpo_novel.yml" --compare "sb3pg_trpo_lstm:$ENV" "ppo_lstm:$ENV"
+    "sb3pg_trpo:$ENV@$Z/sb3pg_trpo_novel.yml" --compare "sb3pg_trpo_lstm:$ENV" "ppo_lstm:$ENV" \
+    --compare "sb3pg_trpo_lstm:$ENV" "sb3pg_trpo:$ENV@$Z/sb3pg_trpo_novel.yml"
 done
+python scripts/recurrent_tables.py   # docs/recurrent.md's tables
 python scripts/recurrent_speed.py --env CartPoleNoVel-v1 --iterations 10 --rounds 2 --algos sb3pg_trpo_lstm sb3pg_npg_lstm sb3pg_vpg_lstm ppo_lstm
