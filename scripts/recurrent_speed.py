@@ -17,7 +17,6 @@ import os
 import time
 
 import rl_zoo3
-import rl_zoo3.import_envs  # registers the NoVel tasks
 import torch as th
 import yaml
 from sb3_contrib import RecurrentPPO
@@ -25,11 +24,12 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import VecNormalize
 from torch import nn  # noqa: F401  # the entries' policy_kwargs name nn.ReLU
 
-from sb3_pg import RecurrentNPG, RecurrentTRPO, RecurrentVanillaPG
+from sb3_pg.zoo import ZOO_ALGOS, register
 from sb3_pg.zoo.config import hyperparams_dir
 
-ALGOS = {"sb3pg_trpo_lstm": RecurrentTRPO, "sb3pg_npg_lstm": RecurrentNPG, "sb3pg_vpg_lstm": RecurrentVanillaPG,
+ALGOS = {**{name: ZOO_ALGOS[name] for name in ("sb3pg_trpo_lstm", "sb3pg_npg_lstm", "sb3pg_vpg_lstm")},
          "ppo_lstm": RecurrentPPO}
+register()  # rl-zoo's NoVel tasks
 
 
 def entry(algo: str, env_id: str) -> dict:

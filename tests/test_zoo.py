@@ -151,6 +151,21 @@ def test_two_workers_share_one_optuna_storage(tmp_path, optuna_storage):
     assert model.n_steps == 2 ** complete[1].params["n_steps_pow"]
 
 
+def test_register_alone_makes_rl_zoos_own_envs_and_ours_known():
+    # A fresh interpreter: this one may have imported rl_zoo3.import_envs already
+    code = ("import gymnasium as gym\n"
+            "known = lambda env_id: env_id in gym.envs.registry\n"
+            "before = [known('CartPoleNoVel-v1'), known('MountainCarContinuousNoVel-v0')]\n"
+            "from sb3_pg.zoo import register\n"
+            "register()\n"
+            "from sb3_pg.envs.masked import MASKED_TASKS\n"
+            "print(before, [known('CartPoleNoVel-v1'), known('MountainCarContinuousNoVel-v0')],"
+            " all(known(task) for task in MASKED_TASKS))\n")
+    done = subprocess.run([sys.executable, "-c", code], env=ENV, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == ["[False,", "False]", "[True,", "True]", "True"]
+
+
 @pytest.mark.parametrize("sampler, algo_class", [(sample_vpg_params, VanillaPG), (sample_npg_params, NPG),
                                                  (sample_trpo_params, TRPO)])
 def test_sampler_and_converter_agree_and_build_a_model(sampler, algo_class):

@@ -136,7 +136,6 @@ def evaluate_run(out: Path, spec: Spec, seed: int, n_episodes: int) -> dict:
         peer_returns, peer_lengths = evaluate(peer_folder(folder / "zoo", spec.algo, spec.env), n_episodes,
                                               EVALUATION_SEED_OFFSET + seed)
         return _write_evaluation(path, n_episodes, peer_returns, peer_lengths)
-    import rl_zoo3.import_envs  # noqa: F401  (rl-zoo's own envs, e.g. CartPoleNoVel-v1: the run registered them in its process)
     import yaml
     from rl_zoo3.utils import ALGOS, get_wrapper_class
     from stable_baselines3.common.env_util import make_vec_env
@@ -144,7 +143,7 @@ def evaluate_run(out: Path, spec: Spec, seed: int, n_episodes: int) -> dict:
 
     from sb3_pg.zoo import register
 
-    register()
+    register()  # the run registered rl-zoo's own envs (CartPoleNoVel-v1 ...) and ours in its process: so does this one
     run = finished_run(folder)
     model_path = run / f"{spec.env}.zip" if run is not None else _only(folder.glob(f"zoo/*/*/{spec.env}.zip"))
     config = yaml.load((model_path.parent / spec.env / "config.yml").read_text(), Loader=yaml.UnsafeLoader)

@@ -48,9 +48,10 @@ def solved_threshold(env_id: str) -> float | None:
 
     try:
         spec = gym.spec(env_id)
-    except gym.error.NameNotFound:  # rl-zoo's own tasks (the velocity-free ones) are registered by rl_zoo3
-        import rl_zoo3.import_envs  # noqa: F401
+    except gym.error.NameNotFound:  # rl-zoo's own tasks (the velocity-free ones) and ours are registered by register()
+        from sb3_pg.zoo import register
 
+        register()
         spec = gym.spec(env_id)
     return spec.reward_threshold
 

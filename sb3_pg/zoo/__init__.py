@@ -41,8 +41,10 @@ MASKABLE_ALGOS = ("sb3pg_vpg_mask", "sb3pg_npg_mask", "sb3pg_trpo_mask", "sb3pg_
 def register() -> None:
     """
     Add our algorithms (and ``ppo_mask``) to rl_zoo3's ``ALGOS``, ``HYPERPARAMS_SAMPLER`` and
-    ``HYPERPARAMS_CONVERTER``, and the masking benchmark's envs to gymnasium's registry.
+    ``HYPERPARAMS_CONVERTER``, and to gymnasium's registry the masking benchmark's envs and
+    rl-zoo's own (``CartPoleNoVel-v1`` ...: rl_zoo3 registers them only when its ``import_envs`` is imported).
     """
+    import rl_zoo3.import_envs  # noqa: F401
     from rl_zoo3 import hyperparams_opt, utils
 
     from sb3_pg.envs.masked import register_masked_envs

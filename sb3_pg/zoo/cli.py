@@ -44,9 +44,8 @@ def _check_algo(algo: str | None) -> None:
 
 
 def _check_env(env_id: str, gym_packages: list[str]) -> None:
-
+    """Refuse an env gymnasium does not know (``register()`` has added rl-zoo's and ours)"""
     import gymnasium as gym
-    import rl_zoo3.import_envs  # noqa: F401  (registers rl-zoo's own envs)
 
     for module in gym_packages:
         importlib.import_module(module)
