@@ -15,7 +15,7 @@ import math
 from pathlib import Path
 
 from sb3_pg.experiments.statistics import comparison, format_interval, iqm_text
-from sb3_pg.experiments.summaries import final_return, runs_of
+from sb3_pg.experiments.summaries import evaluation_return, final_return, runs_of
 
 
 def recorded_runs(out: Path, label: str) -> list[dict]:
@@ -33,8 +33,7 @@ def main() -> None:
     parser.add_argument("second")
     args = parser.parse_args()
     first, second = recorded_runs(args.first_folder, args.first), recorded_runs(args.second_folder, args.second)
-    measures = {"final AverageReturn": final_return,
-                "evaluation": lambda r: r["evaluation"]["mean_return"] if "evaluation" in r else math.nan}
+    measures = {"final AverageReturn": final_return, "evaluation": evaluation_return}
     for name, measure in measures.items():
         a, b = [measure(r) for r in first], [measure(r) for r in second]
         if all(math.isnan(v) for v in a + b):

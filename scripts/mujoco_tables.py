@@ -43,7 +43,7 @@ from sb3_pg.experiments.statistics import (
     timesteps_to_reach,
 )
 from sb3_pg.experiments.statistics import comparison as comparison_of
-from sb3_pg.experiments.summaries import final_return, runs_of
+from sb3_pg.experiments.summaries import evaluation_return, final_return, runs_of
 
 OUT = Path(__file__).resolve().parent.parent / "docs" / "benchmarks" / "mujoco"
 ENVS = ["HalfCheetah-v5", "Hopper-v5", "Walker2d-v5", "Ant-v5"]
@@ -89,10 +89,6 @@ def runs(template: str, env: str) -> dict[int, dict]:
     return {r["seed"]: r for r in runs_of(OUT, template.format(env), SEEDS)}
 
 
-def evaluation(run: dict) -> float:
-    return float(run["evaluation"]["mean_return"])
-
-
 def comparison(first: str, second: str, envs: list[str]) -> None:
     """``first`` against ``second`` on the seeds both have: IQMs with their CIs, P(first > second), verdicts"""
     a_name, b_name = NAMES[first], NAMES[second]
@@ -101,8 +97,8 @@ def comparison(first: str, second: str, envs: list[str]) -> None:
     for env in envs:
         ours, theirs = runs(first, env), runs(second, env)
         seeds = sorted(set(ours) & set(theirs))
-        for name, measure in (("final AverageReturn", final_return), ("evaluation", evaluation)):
-            if measure is evaluation and not all(found[s].get("evaluation") for found in (ours, theirs) for s in seeds):
+        for name, measure in (("final AverageReturn", final_return), ("evaluation", evaluation_return)):
+            if measure is evaluation_return and not all(found[s].get("evaluation") for found in (ours, theirs) for s in seeds):
                 continue  # a run still to be evaluated
             a, b = [measure(ours[s]) for s in seeds], [measure(theirs[s]) for s in seeds]
             c = comparison_of(a, b)
@@ -191,7 +187,7 @@ def interval_of(values: list[float]) -> float:
 
 def mean_evaluation(found: dict[int, dict]) -> str:
     """:return: the mean over seeds of the final deterministic evaluations (with how many), as text"""
-    values = [evaluation(run) for run in found.values() if run.get("evaluation")]
+    values = [evaluation_return(run) for run in found.values() if run.get("evaluation")]
     return f"{np.mean(values):.0f} ({len(values)})" if values else "-"
 
 
@@ -270,7 +266,7 @@ def aggregates() -> None:
     high = np.array([REFERENCE[env] for env in ENVS])
     scores = {}
     for template in (OURS, CONTRIB):
-        per_env = [[evaluation(runs(template, env)[seed]) for seed in SEEDS] for env in ENVS]
+        per_env = [[evaluation_return(runs(template, env)[seed]) for seed in SEEDS] for env in ENVS]
         scores[NAMES[template]] = normalized(np.array(per_env).T, low, high)  # runs x envs
     points, intervals = aggregate_estimates(scores)
     print("| configuration | " + " | ".join(f"{name} [95% CI]" for name in AGGREGATE_NAMES) + " |")

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from sb3_pg.experiments.statistics import comparison, format_interval, iqm_text
-from sb3_pg.experiments.summaries import final_return, runs_of
+from sb3_pg.experiments.summaries import evaluation_return, final_return, runs_of
 
 OUT = Path(__file__).resolve().parent.parent / "docs" / "benchmarks" / "recurrent"
 TASKS = ["CartPoleNoVel-v1", "PendulumNoVel-v1", "MountainCarContinuousNoVel-v0", "LunarLanderContinuousNoVel-v3"]
@@ -37,14 +37,10 @@ def runs(out: Path, template: str, task: str) -> dict[int, dict]:
     return {run["seed"]: run for run in runs_of(out, template.format(task), SEEDS)}
 
 
-def evaluation(run: dict) -> float:
-    return float(run["evaluation"]["mean_return"])
-
-
 def versus(ours: dict[int, dict], theirs: dict[int, dict], measure) -> dict | None:
     """:return: P(ours > theirs) on ``measure`` over the seeds both have (each evaluated), or None"""
     seeds = sorted(set(ours) & set(theirs))
-    if measure is evaluation:
+    if measure is evaluation_return:
         seeds = [s for s in seeds if ours[s].get("evaluation") and theirs[s].get("evaluation")]
     if not seeds:
         return None
@@ -67,11 +63,11 @@ def results(out: Path) -> None:
             if not found:
                 continue
             finals = [final_return(r) for r in found.values()]
-            evaluations = [evaluation(r) for r in found.values() if r.get("evaluation")]
+            evaluations = [evaluation_return(r) for r in found.values() if r.get("evaluation")]
             fps = f"{np.median([r['fps'] for r in found.values()]):.0f}"
             against: list[str] = ["-"] * 4
             if template != TRPO_LSTM and trpo:
-                against = cells_of(versus(trpo, found, final_return)) + cells_of(versus(trpo, found, evaluation))
+                against = cells_of(versus(trpo, found, final_return)) + cells_of(versus(trpo, found, evaluation_return))
             cells = [name, str(len(found)), iqm_text(finals, 1), iqm_text(evaluations, 1) if evaluations else "-", fps,
                      *against]
             print(f"| {task} | " + " | ".join(cells) + " |")

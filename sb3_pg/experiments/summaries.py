@@ -61,6 +61,11 @@ def final_return(run: dict) -> float:
     return float(series(run["progress"], "rollout/ep_rew_mean")[-1])
 
 
+def evaluation_return(run: dict) -> float:
+    """:return: a run's final deterministic evaluation: its mean return over the evaluation episodes, NaN if not evaluated"""
+    return float(run["evaluation"]["mean_return"]) if run.get("evaluation") else math.nan
+
+
 def runs_of(out: Path, spec_text: str, seeds: list[int] | None = None) -> list[dict]:
     """
     :param out: A benchmark folder
@@ -138,7 +143,7 @@ def summarize(out: Path, runs: dict[tuple[str, str], list[dict]], compare: list[
             above = np.flatnonzero(passed)
             reached.append(series(result["progress"], "time/total_timesteps")[above[0]] if len(above) else math.nan)
             reached_iteration.append(int(above[0]) + 1 if len(above) else None)
-        evaluations = [r["evaluation"]["mean_return"] if "evaluation" in r else math.nan for r in results]
+        evaluations = [evaluation_return(r) for r in results]
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)  # a run with no KL logged
             kl = float(np.nanmean([np.nanmean(series(r["progress"], kl_key(r["algo"]))) for r in results]))
@@ -199,8 +204,7 @@ def comparison_lines(out: Path, runs: dict[tuple[str, str], list[dict]], compare
         for env in sorted({env for label, env in runs if label == first} & {env for label, env in runs if label == second}):
             a, b = runs[(first, env)], runs[(second, env)]
             row: dict[str, Any] = dict(first=first, second=second, env=env, seeds_first=len(a), seeds_second=len(b))
-            for measure, values in (("final", final_return),
-                                    ("eval", lambda r: r["evaluation"]["mean_return"] if "evaluation" in r else math.nan)):
+            for measure, values in (("final", final_return), ("eval", evaluation_return)):
                 c = statistics.comparison([values(r) for r in a], [values(r) for r in b])
                 row.update({f"{measure}_p_improvement": c["p"], f"{measure}_low": c["low"], f"{measure}_high": c["high"],
                             f"{measure}_verdict": c["verdict"]})
