@@ -186,11 +186,11 @@ sb3-pg benchmark --out $B/mujoco --n-jobs $JOBS --seeds 0 1 2 3 4 --x-axis times
 sb3-pg benchmark --out $B/mujoco --n-jobs $JOBS --seeds 0 1 2 3 4 --x-axis timesteps --eval-episodes 10 \
   --checkpoint-freq 250000 --runs "sb3pg_trpo:HalfCheetah-v5+fisher='kfac'" "sb3pg_trpo:Hopper-v5+fisher='kfac'" \
   "sb3pg_trpo:Walker2d-v5+fisher='kfac'" "sb3pg_trpo:Ant-v5+fisher='kfac'"
-# ACKTR's second configuration (issue 35): on our TRPO's MuJoCo entry (zoo_hyperparams/benchmark/sb3pg_acktr.yml)
+# ACKTR's second configuration (issue 35): on our TRPO's MuJoCo entries (zoo_hyperparams/benchmark/sb3pg_acktr.yml), the nine tasks
 C=$Z/sb3pg_acktr.yml
+ON_TRPO_ENTRY=("${KFAC_SUITE[@]/#/sb3pg_acktr:}")
 sb3-pg benchmark --out $B/mujoco --n-jobs $JOBS --seeds 0 1 2 3 4 --x-axis timesteps --eval-episodes 10 \
-  --checkpoint-freq 250000 --runs "sb3pg_acktr:HalfCheetah-v5@$C" "sb3pg_acktr:Hopper-v5@$C" "sb3pg_acktr:Walker2d-v5@$C" \
-  "sb3pg_acktr:Ant-v5@$C"
+  --checkpoint-freq 250000 --runs "${ON_TRPO_ENTRY[@]/%/@$C}"
 # Recurrent policies (issue 38): RecurrentTRPO, RecurrentNPG, RecurrentVanillaPG against sb3-contrib's RecurrentPPO
 # (rl-zoo's tuned ppo_lstm entries) and our feed-forward TRPO on the same tasks, rl-zoo's budgets, 5 seeds
 NOVEL=(CartPoleNoVel-v1 PendulumNoVel-v1 MountainCarContinuousNoVel-v0 LunarLanderContinuousNoVel-v3)
