@@ -19,7 +19,8 @@ kept in ``mujoco/random_scores.json``), 1 sb3-contrib's published TRPO score (it
 rl-zoo's tuned settings, older env versions).
 
 ``python scripts/mujoco_tables.py --docs docs/benchmarks.md`` writes the suite tables (``suite()``
-and ``others()``) into docs/benchmarks.md between its two markers instead, and prints nothing else.
+and ``others()``) into docs/benchmarks.md between its two markers instead, and prints nothing else;
+with ``--kfac``, the K-FAC table between its own two.
 """
 
 import argparse
@@ -30,6 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
+from sb3_pg.experiments.markdown import replace_between_markers
 from sb3_pg.experiments.progress import series
 from sb3_pg.experiments.statistics import (
     AGGREGATE_NAMES,
@@ -335,6 +337,8 @@ def diagnostics() -> None:
 #: The lines around the suite tables in docs/benchmarks.md
 SUITE_MARKERS = ("<!-- suite tables: suite() and others() of python scripts/mujoco_tables.py -->",
                  "<!-- end of the suite tables -->")
+#: The lines around issue 35's K-FAC table in docs/benchmarks.md
+KFAC_MARKERS = ("<!-- K-FAC table: python scripts/mujoco_tables.py --kfac -->", "<!-- end of the K-FAC table -->")
 
 
 #: What the docs say before each of the two
@@ -350,10 +354,6 @@ settings; REINFORCE is a different algorithm by design: no critic, 10 envs x 204
 
 def write_suite_tables(markdown: Path) -> None:
     """Replace what lies between :data:`SUITE_MARKERS` in ``markdown`` with ``suite()`` and ``others()``"""
-    text = markdown.read_text()
-    begin, end = SUITE_MARKERS
-    if text.count(begin) != 1 or text.count(end) != 1:
-        raise SystemExit(f"{markdown} must hold each marker once: {begin!r}, {end!r}")
     tables = io.StringIO()
     with contextlib.redirect_stdout(tables):
         print(SUITE_LEAD)
@@ -361,16 +361,26 @@ def write_suite_tables(markdown: Path) -> None:
         print()
         print(OTHERS_LEAD)
         others()
-    head, rest = text.split(begin)
-    _, tail = rest.split(end)
-    markdown.write_text(f"{head}{begin}\n{tables.getvalue()}{end}{tail}")
+    replace_between_markers(markdown, *SUITE_MARKERS, tables.getvalue())
+
+
+def write_kfac_table(markdown: Path) -> None:
+    """Replace what lies between :data:`KFAC_MARKERS` in ``markdown`` with ``kfac()``"""
+    table = io.StringIO()
+    with contextlib.redirect_stdout(table):
+        kfac()
+    replace_between_markers(markdown, *KFAC_MARKERS, table.getvalue())
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--docs", type=Path, help="write the suite tables into this markdown file, between its markers")
+    parser.add_argument("--docs", type=Path, help="write the suite tables (with --kfac: the K-FAC table) into this "
+                        "markdown file, between its markers")
     parser.add_argument("--kfac", action="store_true", help="print only issue 35's K-FAC tables")
     args = parser.parse_args()
+    if args.kfac and args.docs is not None:
+        write_kfac_table(args.docs)
+        return
     if args.kfac:
         kfac()
         return

@@ -10,19 +10,26 @@ evaluation (10 episodes, LSTM states carried) as IQMs with their 95% CIs, its FP
 its seeds; each run on one core, one torch thread, two runs at once) and the probability that a
 RecurrentTRPO run ends above one of it, with its CI and verdict (:mod:`sb3_pg.experiments.statistics`),
 on the seeds both have. The second: issue 38's targets, task by task, from the same comparisons.
+``--docs docs/recurrent.md`` writes them into the page between its two markers instead.
 """
 
 import argparse
+import contextlib
+import io
 from pathlib import Path
 
 import numpy as np
 
+from sb3_pg.experiments.markdown import replace_between_markers
 from sb3_pg.experiments.statistics import comparison, format_interval, iqm_text
 from sb3_pg.experiments.summaries import evaluation_return, final_return, runs_of
 
 OUT = Path(__file__).resolve().parent.parent / "docs" / "benchmarks" / "recurrent"
 TASKS = ["CartPoleNoVel-v1", "PendulumNoVel-v1", "MountainCarContinuousNoVel-v0", "LunarLanderContinuousNoVel-v3"]
 SEEDS = [0, 1, 2, 3, 4]
+#: The lines around the two tables in docs/recurrent.md
+MARKERS = ("<!-- recurrent benchmark tables: python scripts/recurrent_tables.py -->",
+           "<!-- end of the recurrent benchmark tables -->")
 TRPO_LSTM = "sb3pg_trpo_lstm:{}"
 PPO_LSTM = "ppo_lstm:{}"
 #: Our feed-forward TRPO at the recurrent entry with the LSTM taken out (what memory adds)
@@ -79,27 +86,40 @@ def targets(out: Path) -> None:
     print("|---|---|---|")
     for task in TASKS:
         trpo, ppo, feed_forward = (runs(out, t, task) for t in (TRPO_LSTM, PPO_LSTM, FEED_FORWARD))
-        if not trpo:
-            continue
         row = []
         for theirs, flip in ((ppo, False), (feed_forward, True)):
             c = versus(trpo, theirs, final_return)
-            if c is None:
-                row.append("not run")
-                continue
-            verdict = {"ahead": "behind", "behind": "ahead"}.get(c["verdict"], c["verdict"]) if flip else c["verdict"]
             seeds = len(set(trpo) & set(theirs))
-            row.append(f"{verdict} (P = {c['p']:.2f}, {seeds} seeds)")
+            if c is None:
+                row.append("not run yet")
+            elif c["verdict"] == "too few runs":
+                row.append(f"too few runs (seeds on both sides: {seeds} of {len(SEEDS)})")
+            else:
+                verdict = {"ahead": "behind", "behind": "ahead"}.get(c["verdict"], c["verdict"]) if flip else c["verdict"]
+                row.append(f"{verdict} (P = {c['p']:.2f}, {seeds} seeds)")
         print(f"| {task} | " + " | ".join(row) + " |")
+
+
+def tables(out: Path) -> str:
+    """:return: both tables, as docs/recurrent.md holds them"""
+    text = io.StringIO()
+    with contextlib.redirect_stdout(text):
+        results(out)
+        print()
+        targets(out)
+    return text.getvalue()
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", type=Path, default=OUT, help="the benchmark folder")
+    parser.add_argument("--docs", type=Path, help="write the tables into this markdown file (docs/recurrent.md) "
+                        "between its two markers instead of printing them")
     args = parser.parse_args()
-    results(args.out)
-    print()
-    targets(args.out)
+    if args.docs is not None:
+        replace_between_markers(args.docs, *MARKERS, tables(args.out))
+    else:
+        print(tables(args.out), end="")
 
 
 if __name__ == "__main__":
