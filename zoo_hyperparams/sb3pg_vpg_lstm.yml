@@ -2,7 +2,7 @@
 # Translated from rl-zoo 2.9.2's tuned RecurrentPPO entries (rl_zoo3/hyperparams/ppo_lstm.yml), its
 # POMDP tasks (rl_zoo3 registers them: the observation without its velocities, MaskVelocityWrapper).
 # Kept as they are: the env (normalize, n_envs, n_timesteps, the policy and its policy_kwargs, gSDE),
-# the batch (n_steps; PendulumNoVel's excepted, below), gamma and gae_lambda; PPO's advantage normalisation and TD(lambda) value
+# the batch (n_steps; PendulumNoVel's and MountainCarContinuousNoVel's excepted, below), gamma and gae_lambda; PPO's advantage normalisation and TD(lambda) value
 # target (normalize_advantage, value_target: lambda_return: what RecurrentPPO does).
 # PPO's learning_rate, n_epochs and batch_size drive one Adam over actor and critic; here the critic
 # has its own fit, value_fitter: 'adam', with PPO's rate, epochs and minibatch size (critic_learning_rate,
@@ -14,6 +14,10 @@
 # benchmark's 0-4; docs/benchmarks/recurrent_tuning), the final AverageReturn: n_steps 256 (100 policy steps) -262 / -243,
 # 256 with target_kl 0.03 -286 / -282, 512 with target_kl 0.03 -282 / -241, 1024 with target_kl 0.05
 # -312 / -333; n_steps 256 for all three algorithms here (they share the batch) and the feed-forward entry.
+# MountainCarContinuousNoVel-v0's batch is not ppo_lstm.yml's either: its 8 envs x 1024 steps leave 36
+# policy steps in the 3e5-step budget. RecurrentTRPO on seeds 10 and 11 (docs/benchmarks/recurrent_tuning),
+# the final AverageReturn: n_steps 1024 92.2 / 87.5, 256 92.7 / 90.3, 128 93.1 / 92.8 (293 policy
+# steps); n_steps 128 for all three algorithms and the feed-forward entry.
 # LunarLanderContinuousNoVel: ppo_lstm.yml's entry names -v2; gymnasium 1.x has -v3 (rl_zoo3 registers
 # LunarLanderContinuousNoVel-v3), with the same settings (ppo_lstm.yml's lunar defaults, PPO's default rate 3e-4).
 
@@ -65,7 +69,7 @@ MountainCarContinuousNoVel-v0:
   n_envs: 8
   n_timesteps: !!float 3e5
   policy: 'MlpLstmPolicy'
-  n_steps: 1024
+  n_steps: 128  # ppo_lstm.yml's 1024: see the header
   gamma: 0.9999
   gae_lambda: 0.9
   use_sde: true

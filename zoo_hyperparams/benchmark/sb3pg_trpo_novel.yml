@@ -3,7 +3,8 @@
 # Each entry is zoo_hyperparams/sb3pg_trpo_lstm.yml's (translated from rl-zoo's ppo_lstm.yml) with the
 # LSTM taken out: MlpPolicy, the same MLP heads (net_arch, activation, ortho_init, log_std_init), batch,
 # critic fit and trust region.
-# PendulumNoVel-v1: n_steps 256, as the recurrent entries (zoo_hyperparams/sb3pg_trpo_lstm.yml says why).
+# PendulumNoVel-v1: n_steps 256, MountainCarContinuousNoVel-v0: n_steps 128, as the recurrent entries
+# (zoo_hyperparams/sb3pg_trpo_lstm.yml says why).
 
 # any env without an entry
 default:
@@ -51,7 +52,7 @@ MountainCarContinuousNoVel-v0:
   n_envs: 8
   n_timesteps: !!float 3e5
   policy: 'MlpPolicy'
-  n_steps: 1024
+  n_steps: 128  # ppo_lstm.yml's 1024: see the header
   gamma: 0.9999
   gae_lambda: 0.9
   use_sde: true
