@@ -150,7 +150,8 @@ def test_a_lost_node_costs_only_its_runs_in_flight(cluster, local, tmp_path):
         wait_until(lambda: _training_on_second_node(cluster), 300, driver, "run on the second node")
         killed = cluster.kill_second_node()
         assert killed
-        output, _ = driver.communicate(timeout=600)
+        # The lost runs again on the node left: 600 s was too short once on a loaded 2-vCPU machine
+        output, _ = driver.communicate(timeout=900)
     finally:
         if driver.poll() is None:
             driver.kill()
