@@ -80,7 +80,9 @@ class RecurrentMixin(PolicyGradientBase):
 
     The parent's arguments, except: ``batch_episodes``, ``critic_time_feature``,
     ``overlap_critic_fit``, ``value_fitter="kfac"`` and, for NPG and TRPO, ``fisher="kfac"`` and
-    ``cg_preconditioner="kfac"`` (K-FAC factors no LSTM): each refused with a ``ValueError``.
+    ``cg_preconditioner="kfac"`` (K-FAC factors no LSTM): each refused with a ``ValueError``. NPG and
+    TRPO run on the CPU only (``device="auto"`` picks it; another device is a ``ValueError``): torch's
+    CUDA LSTM kernels have no forward-mode derivative, which the Fisher-vector products need.
     ``policy_kwargs`` takes sb3-contrib's ``lstm_hidden_size``, ``n_lstm_layers``, ``shared_lstm``,
     ``enable_critic_lstm`` and ``lstm_kwargs`` (without ``dropout``: a ``ValueError`` too).
     """
@@ -94,19 +96,30 @@ class RecurrentMixin(PolicyGradientBase):
 
     def __init__(self, policy: Any, env: Any, *args: Any, **kwargs: Any):
         # By the parent's signature, so that an argument given by position is read too
-        given = inspect.signature(super().__init__).bind_partial(policy, env, *args, **kwargs).arguments
+        bound = inspect.signature(super().__init__).bind_partial(policy, env, *args, **kwargs)
+        given = bound.arguments
         for name, kept, reason in _REFUSED:
             if name in given and given[name] != kept:
                 raise InvalidArgumentError(f"{type(self).__name__} takes no {name}={given[name]!r}: {reason}")
         for name, reason in _KFAC_REFUSED.items():
             if given.get(name) == "kfac":
                 raise InvalidArgumentError(f"{type(self).__name__} takes no {name}='kfac': {reason}")
+        if isinstance(self, NPG):
+            # torch's CUDA LSTM kernels (cuDNN's and the fused cell) have no forward-mode derivative, which the
+            # Fisher-vector product's J v needs: the step would fail at the first product
+            device = given.get("device", "auto")
+            if device == "auto":
+                given["device"] = "cpu"
+            elif th.device(device).type != "cpu":
+                raise InvalidArgumentError(f"{type(self).__name__} runs on the CPU only, got device={device!r}: torch's "
+                                           f"CUDA (and other accelerators') LSTM kernels have no forward-mode derivative, "
+                                           f"which its Fisher-vector products need")
         lstm_kwargs = (given.get("policy_kwargs") or {}).get("lstm_kwargs") or {}
         if lstm_kwargs.get("dropout", 0):
             # A random actor between passes: the gradient, the Fisher-vector products and the line search's KL disagree
             raise InvalidArgumentError(f"{type(self).__name__} takes no LSTM dropout (lstm_kwargs={lstm_kwargs!r}): its "
                                        f"policy step compares passes of one deterministic actor")
-        super().__init__(policy, env, *args, **kwargs)
+        super().__init__(*bound.args, **bound.kwargs)
 
     @staticmethod
     def _default_rollout_buffer_class(dict_observations: bool) -> type[RolloutBuffer]:

@@ -464,6 +464,21 @@ def test_a_refused_argument_given_by_position_is_refused_too_and_a_typo_gets_the
         RecurrentTRPO("MlpLstmPolicy", "CartPole-v1", fisher="diagonal")
 
 
+def test_recurrent_npg_and_trpo_run_on_the_cpu_and_auto_picks_it_where_cuda_is_there(monkeypatch):
+    # torch's CUDA LSTM kernels have no forward-mode derivative: the Fisher-vector product would fail on them
+    for algo in (RecurrentNPG, RecurrentTRPO):
+        for device in ("cuda", th.device("cuda", 0), "mps"):
+            with pytest.raises(ValueError, match="runs on the CPU only"):
+                algo("MlpLstmPolicy", "CartPole-v1", device=device)
+    # As if a GPU were there: "auto" would pick it (SB3's get_device), and these two build on the CPU
+    monkeypatch.setattr(th.cuda, "is_available", lambda: True)
+    for algo in (RecurrentNPG, RecurrentTRPO):
+        model = algo("MlpLstmPolicy", "CartPole-v1", n_steps=8, policy_kwargs=TINY)
+        assert model.device == th.device("cpu") and next(model.policy.parameters()).device == th.device("cpu")
+    # RecurrentVanillaPG has no forward-mode pass and takes the device asked for (SB3 resolves it)
+    assert RecurrentVanillaPG("MlpLstmPolicy", "CartPole-v1", device="cpu", policy_kwargs=TINY).device.type == "cpu"
+
+
 @pytest.mark.parametrize("algo", [VanillaPG, NPG, TRPO])
 def test_a_feed_forward_algorithm_refuses_a_recurrent_policy_class(algo):
     # A TypeError, as for any policy class outside the algorithm's base
