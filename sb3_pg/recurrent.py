@@ -153,6 +153,10 @@ class RecurrentMixin(PolicyGradientBase):
         # The actor's states after the step just taken, carried once the step went through (a callback may stop it)
         self._stepped_actor_states: tuple[th.Tensor, ...] | None = None
 
+    def _excluded_save_params(self) -> list[str]:
+        # As RecurrentPPO's: rebuilt (zeros) by _setup_model at load, where a loaded model's episodes start again
+        return [*super()._excluded_save_params(), "_last_lstm_states", "_stepped_actor_states"]
+
     def _commit_actor_states(self) -> None:
         """Carry the actor's states of the step just taken (it went through)"""
         if self._stepped_actor_states is not None:

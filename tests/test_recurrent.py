@@ -16,6 +16,7 @@ from sb3_contrib.common.recurrent.policies import RecurrentActorCriticPolicy
 from sb3_contrib.common.recurrent.type_aliases import RNNStates
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.save_util import load_from_zip_file
 from torch.func import functional_call, jacrev
 
 from sb3_pg import NPG, TRPO, RecurrentNPG, RecurrentTRPO, RecurrentVanillaPG, VanillaPG
@@ -311,8 +312,8 @@ def test_a_rollout_stopped_by_a_callback_leaves_the_lstm_states_as_recurrent_ppo
 
 @pytest.mark.parametrize("stop_at", [None, 5])
 def test_the_carried_lstm_states_hold_only_their_own_values(stop_at):
-    # They are saved with the model: a view into the critic's states of the whole batch would save
-    # all of them (11 MB a checkpoint at LunarLanderContinuousNoVel's entry, where these are 2 KB)
+    # Carried from batch to batch: a view into the critic's states of the whole batch would keep all
+    # of them (11 MB at LunarLanderContinuousNoVel's entry, where these are 2 KB; checkpoints saved them)
     model = RecurrentTRPO("MlpLstmPolicy", make_vec_env("CartPole-v1", n_envs=2, seed=0), n_steps=64, seed=0,
                           policy_kwargs=dict(lstm_hidden_size=4))
     model._setup_learn(200)
@@ -328,6 +329,9 @@ def test_save_load_and_predict_with_lstm_states(tmp_path):
     model = RecurrentTRPO("MlpLstmPolicy", "CartPole-v1", n_steps=32, seed=0, policy_kwargs=dict(lstm_hidden_size=4))
     model.learn(64)
     model.save(tmp_path / "model")
+    # The carried LSTM states are not saved (as RecurrentPPO's): a loaded model's episodes start again
+    data, _, _ = load_from_zip_file(tmp_path / "model")
+    assert data is not None and not {"_last_lstm_states", "_stepped_actor_states"} & set(data)
     loaded = RecurrentTRPO.load(tmp_path / "model")
     env = gym.make("CartPole-v1")
     obs, _ = env.reset(seed=0)
