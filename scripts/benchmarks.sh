@@ -195,9 +195,12 @@ sb3-pg benchmark --out $B/mujoco --n-jobs $JOBS --seeds 0 1 2 3 4 --x-axis times
 # (rl-zoo's tuned ppo_lstm entries) and our feed-forward TRPO on the same tasks, rl-zoo's budgets, 5 seeds
 NOVEL=(CartPoleNoVel-v1 PendulumNoVel-v1 MountainCarContinuousNoVel-v0 LunarLanderContinuousNoVel-v3)
 for ENV in "${NOVEL[@]}"; do
+  # rl_zoo3's ppo_lstm.yml names LunarLanderContinuousNoVel -v2: its entry under -v3 in $Z/ppo_lstm.yml
+  PPO_LSTM="ppo_lstm:$ENV"
+  [ "$ENV" = LunarLanderContinuousNoVel-v3 ] && PPO_LSTM="ppo_lstm:$ENV@$Z/ppo_lstm.yml"
   sb3-pg benchmark --out $B/recurrent --n-jobs $JOBS --seeds 0 1 2 3 4 --x-axis timesteps --eval-episodes 10 \
-    --checkpoint-freq 100000 --runs "sb3pg_trpo_lstm:$ENV" "sb3pg_npg_lstm:$ENV" "sb3pg_vpg_lstm:$ENV" "ppo_lstm:$ENV" \
-    "sb3pg_trpo:$ENV@$Z/sb3pg_trpo_novel.yml" --compare "sb3pg_trpo_lstm:$ENV" "ppo_lstm:$ENV" \
+    --checkpoint-freq 100000 --runs "sb3pg_trpo_lstm:$ENV" "sb3pg_npg_lstm:$ENV" "sb3pg_vpg_lstm:$ENV" "$PPO_LSTM" \
+    "sb3pg_trpo:$ENV@$Z/sb3pg_trpo_novel.yml" --compare "sb3pg_trpo_lstm:$ENV" "$PPO_LSTM" \
     --compare "sb3pg_trpo_lstm:$ENV" "sb3pg_trpo:$ENV@$Z/sb3pg_trpo_novel.yml"
 done
 python scripts/recurrent_tables.py   # docs/recurrent.md's tables

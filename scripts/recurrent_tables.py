@@ -37,9 +37,16 @@ CONFIGURATIONS = {TRPO_LSTM: "RecurrentTRPO", "sb3pg_npg_lstm:{}": "RecurrentNPG
                   FEED_FORWARD: "TRPO, feed-forward (MlpPolicy)"}
 
 
+#: RecurrentPPO's entries are rl_zoo3's ppo_lstm.yml's, but for a task it names under an older version
+PPO_LSTM_CONFIGS = {"LunarLanderContinuousNoVel-v3": "zoo_hyperparams/benchmark/ppo_lstm.yml"}
+
+
 def runs(out: Path, template: str, task: str) -> dict[int, dict]:
     """:return: the configuration's finished runs on ``task``, by seed"""
-    return {run["seed"]: run for run in runs_of(out, template.format(task), SEEDS)}
+    spec = template.format(task)
+    if template == PPO_LSTM and task in PPO_LSTM_CONFIGS:
+        spec += f"@{PPO_LSTM_CONFIGS[task]}"
+    return {run["seed"]: run for run in runs_of(out, spec, SEEDS)}
 
 
 def versus(ours: dict[int, dict], theirs: dict[int, dict], measure) -> dict | None:

@@ -195,7 +195,8 @@ def yaml_entries():
     files = {EXPERIMENTS[name].config: EXPERIMENTS[name].algo for name in EXPERIMENTS}
     files.update({f"{algo}.yml": algo for algo in [*ZOO_ALGOS, *CONTRIB_ALGOS]})
     files.update({"benchmark/sb3pg_trpo.yml": "sb3pg_trpo", "benchmark/trpo.yml": "trpo",
-                  "benchmark/sb3pg_acktr.yml": "sb3pg_acktr", "benchmark/sb3pg_trpo_novel.yml": "sb3pg_trpo"})
+                  "benchmark/sb3pg_acktr.yml": "sb3pg_acktr", "benchmark/sb3pg_trpo_novel.yml": "sb3pg_trpo",
+                  "benchmark/ppo_lstm.yml": "ppo_lstm"})
     for config, algo in sorted(files.items()):
         envs = [(env_id, hyperparams) for env_id, hyperparams in yaml.safe_load((hyperparams_dir() / config).read_text()).items()
                 if env_id != "default"]
@@ -210,7 +211,7 @@ def test_every_shipped_yaml_is_named_by_an_experiment_or_an_algorithm():
     shipped = {str(path.relative_to(hyperparams_dir())) for path in hyperparams_dir().rglob("*.yml")}
     named = {exp.config for exp in EXPERIMENTS.values()} | {f"{algo}.yml" for algo in [*ZOO_ALGOS, *CONTRIB_ALGOS]}
     assert shipped == named | {"benchmark/sb3pg_trpo.yml", "benchmark/trpo.yml", "benchmark/sb3pg_acktr.yml",
-                               "benchmark/sb3pg_trpo_novel.yml"}
+                               "benchmark/sb3pg_trpo_novel.yml", "benchmark/ppo_lstm.yml"}
     for name, exp in EXPERIMENTS.items():
         assert exp.env in yaml.safe_load(exp.path.read_text()), name
 
@@ -249,6 +250,19 @@ def test_benchmark_configs_differ_only_where_the_meaning_differs():
         assert ours[env_id].keys() == expected.keys(), env_id
         for key, value in expected.items():
             assert ours[env_id][key] == (pytest.approx(value) if isinstance(value, float) else value), (env_id, key)
+
+
+def test_the_recurrent_benchmarks_ppo_lstm_entry_is_rl_zoos_tuned_one_under_the_current_version():
+    # rl_zoo3's ppo_lstm.yml tunes LunarLanderContinuousNoVel-v2; gymnasium 1.x has -v3 only
+    import rl_zoo3
+
+    register()
+    ours = yaml.safe_load((hyperparams_dir() / "benchmark/ppo_lstm.yml").read_text())
+    zoo = yaml.load(open(os.path.join(os.path.dirname(rl_zoo3.__file__), "hyperparams", "ppo_lstm.yml")),
+                    Loader=yaml.UnsafeLoader)
+    assert "LunarLanderContinuousNoVel-v3" not in zoo and list(ours) == ["LunarLanderContinuousNoVel-v3"]
+    assert ours["LunarLanderContinuousNoVel-v3"] == zoo["LunarLanderContinuousNoVel-v2"]
+    assert gym.spec("LunarLanderContinuousNoVel-v3") is not None
 
 
 def test_default_entries_are_rl_zoos_tuned_sb3_contrib_entries_translated():
