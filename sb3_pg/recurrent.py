@@ -201,7 +201,7 @@ class RecurrentMixin(PolicyGradientBase):
             hidden, cell = critic_states_before_steps(policy, obs, starts, self._last_lstm_states.vf)
             buffer.hidden_states_vf[:] = hidden[:-1].cpu().numpy()
             buffer.cell_states_vf[:] = cell[:-1].cpu().numpy()
-            # Copies: a view would keep (and save with the model) the whole batch's states
+            # Copies: a view would keep the whole batch's states alive from batch to batch
             critic_states: tuple[th.Tensor, ...] = (hidden[-1].clone(), cell[-1].clone())
         else:  # sb3-contrib's critic then carries the actor's states (shared_lstm, or no critic LSTM)
             buffer.hidden_states_vf[:] = buffer.hidden_states_pi
