@@ -1,0 +1,32 @@
+!!python/object/apply:collections.OrderedDict
+- - - batch_size
+    - 128
+  - - critic_learning_rate
+    - 0.0003
+  - - gae_lambda
+    - 0.98
+  - - gamma
+    - 0.999
+  - - n_critic_updates
+    - 4
+  - - n_envs
+    - 32
+  - - n_steps
+    - 512
+  - - n_timesteps
+    - 5000000.0
+  - - normalize
+    - true
+  - - normalize_advantage
+    - true
+  - - policy
+    - MlpLstmPolicy
+  - - policy_kwargs
+    - dict(ortho_init=False, activation_fn=nn.ReLU, lstm_hidden_size=64, enable_critic_lstm=True,
+      net_arch=dict(pi=[64], vf=[64]))
+  - - target_kl
+    - 0.01
+  - - value_fitter
+    - adam
+  - - value_target
+    - lambda_return
