@@ -17,6 +17,10 @@ pytestmark = [pytest.mark.cluster, pytest.mark.e2e]
 RUNS = ["sb3pg_trpo:CartPole-v1+n_envs=1+n_steps=512", "sb3pg_vpg:CartPole-v1+n_envs=1+n_steps=512"]
 SEEDS = ["0", "1"]
 BUDGET = "6144"
+#: The killed-driver test's budget: each run must train for several of the driver's checkpoint polls
+#: (cluster.POLL_SECONDS, 2 s) past 2048 steps. At 6144 steps a run trained in about 1 s on a faster
+#: machine and the grid ended before the driver held any checkpoint; 61440 took 12 s there (5k steps/s)
+KILLED_BUDGET = 61440
 
 
 @pytest.fixture(scope="module")
@@ -109,6 +113,7 @@ def test_a_killed_driver_resumes_the_grid_from_the_checkpoints_it_holds(cluster,
 
     out = tmp_path / "ray"
     command = _command(out, "--ray", cluster.address, "--checkpoint-freq", "1024")
+    command[command.index("-n") + 1] = str(KILLED_BUDGET)
     driver = subprocess.Popen(command, env=cluster.env, start_new_session=True, stdout=subprocess.DEVNULL,
                               stderr=subprocess.DEVNULL)
     try:
@@ -132,7 +137,7 @@ def test_a_killed_driver_resumes_the_grid_from_the_checkpoints_it_holds(cluster,
         (progress,) = out.glob(f"runs/*/CartPole-v1/seed{seed}/zoo/{label.split(':')[0]}/*/progress.csv")
         rows = [line.split(",") for line in progress.read_text().splitlines()]
         iterations = [int(row[rows[0].index("time/iterations")]) for row in rows[1:] if row[rows[0].index("time/iterations")]]
-        assert iterations == list(range(1, 13)), (label, seed)  # 6144 / 512 steps, each row once
+        assert iterations == list(range(1, KILLED_BUDGET // 512 + 1)), (label, seed)  # n_steps 512, each row once
     # Nothing of the killed grid runs on: Ray ends a dead driver's tasks, and their training processes
     # (in its own time: on a loaded machine a killed grid's run was seen still ending after the rerun)
     def left_running():
