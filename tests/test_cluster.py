@@ -17,10 +17,11 @@ pytestmark = [pytest.mark.cluster, pytest.mark.e2e]
 RUNS = ["sb3pg_trpo:CartPole-v1+n_envs=1+n_steps=512", "sb3pg_vpg:CartPole-v1+n_envs=1+n_steps=512"]
 SEEDS = ["0", "1"]
 BUDGET = "6144"
-#: The killed-driver test's budget: each run must train for several of the driver's checkpoint polls
-#: (cluster.POLL_SECONDS, 2 s) past 2048 steps. At 6144 steps a run trained in about 1 s on a faster
-#: machine and the grid ended before the driver held any checkpoint; 61440 took 12 s there (5k steps/s)
-KILLED_BUDGET = 61440
+#: The killed-driver test's budget: a checkpoint reaches the driver up to two polls after it is taken
+#: (the task's sender and the driver's loop, cluster.POLL_SECONDS = 2 s each), so each run must train
+#: for several times that past 2048 steps. At 6144 steps a run trained in about 1 s on a faster
+#: machine and the grid ended before the driver held any checkpoint; 122880 take about 24 s there
+KILLED_BUDGET = 122880
 
 
 @pytest.fixture(scope="module")

@@ -22,7 +22,10 @@ from tests.helpers import wait_until
 # Real processes trained, signalled and resumed: end to end (.ci/run's own step)
 pytestmark = pytest.mark.e2e
 
-BUDGET, FREQ = 8192, 2048
+# A budget well past the checkpoints the tests wait for (FREQ and 2 * FREQ): the run must still be
+# training when the test sees one and signals it. At 8192 the 4096-6144 steps left took under a
+# second on a faster machine, close to outrunning the test's 0.1 s poll
+BUDGET, FREQ = 32768, 2048
 TRAIN = ["--algo", "sb3pg_vpg", "--env", "CartPole-v1", "--seed", "0", "-n", str(BUDGET), "--checkpoint-freq", str(FREQ),
          "--progress-csv", "--verbose", "0", "--num-threads", "1", "-params", "n_envs:2", "n_steps:512"]
 
