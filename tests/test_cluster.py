@@ -16,7 +16,7 @@ pytestmark = [pytest.mark.cluster, pytest.mark.e2e]
 
 RUNS = ["sb3pg_trpo:CartPole-v1+n_envs=1+n_steps=512", "sb3pg_vpg:CartPole-v1+n_envs=1+n_steps=512"]
 SEEDS = ["0", "1"]
-BUDGET = "6144"
+BUDGET = 6144
 #: The killed-driver test's budget: a checkpoint reaches the driver up to two polls after it is taken
 #: (the task's sender and the driver's loop, cluster.POLL_SECONDS = 2 s each), so each run must train
 #: for several times that past 2048 steps. At 6144 steps a run trained in about 1 s on a faster
@@ -33,10 +33,10 @@ def cluster(tmp_path_factory):
         started.stop()
 
 
-def _command(out: Path, *extra: str) -> list[str]:
+def _command(out: Path, *extra: str, budget: int = BUDGET) -> list[str]:
     # --keep-runs: the run folders the driver got back stay, to be looked at
-    return [sys.executable, "-m", "sb3_pg", "benchmark", "--runs", *RUNS, "--seeds", *SEEDS, "-n", BUDGET, "--out", str(out),
-            "--keep-runs", *extra]
+    return [sys.executable, "-m", "sb3_pg", "benchmark", "--runs", *RUNS, "--seeds", *SEEDS, "-n", str(budget), "--out",
+            str(out), "--keep-runs", *extra]
 
 
 def _results(out: Path) -> dict[tuple[str, int], dict]:
@@ -113,8 +113,7 @@ def test_a_killed_driver_resumes_the_grid_from_the_checkpoints_it_holds(cluster,
     import signal
 
     out = tmp_path / "ray"
-    command = _command(out, "--ray", cluster.address, "--checkpoint-freq", "1024")
-    command[command.index("-n") + 1] = str(KILLED_BUDGET)
+    command = _command(out, "--ray", cluster.address, "--checkpoint-freq", "1024", budget=KILLED_BUDGET)
     driver = subprocess.Popen(command, env=cluster.env, start_new_session=True, stdout=subprocess.DEVNULL,
                               stderr=subprocess.DEVNULL)
     try:
@@ -189,12 +188,12 @@ def test_a_task_that_raises_costs_only_its_own_run(cluster, driver_here, tmp_pat
     good = parse_spec(RUNS[1])
     # A spec its task cannot parse: train_on_node raises (a UsageError), on the node
     broken = Spec("broken", "sb3pg_vpg", "CartPole-v1", ())
-    finished = run_on_ray(cluster.address, tmp_path, [(broken, 0), (good, 0)], int(BUDGET), 1024, 1.0)
+    finished = run_on_ray(cluster.address, tmp_path, [(broken, 0), (good, 0)], BUDGET, 1024, 1.0)
     out = capsys.readouterr().out
     # The other run finished and is recorded, with its whole budget
     assert [r["label"] for r in finished] == [good.label]
     complete_run(tmp_path, good, 0, 0, keep_runs=False)
-    assert find_record(tmp_path, good.folder, good.env, 0)["result"]["timesteps"] == int(BUDGET)
+    assert find_record(tmp_path, good.folder, good.env, 0)["result"]["timesteps"] == BUDGET
     # The failed one: reported with its traceback and the command that retries it
     assert "FAILED broken seed 0: its task raised; its traceback, from the node:" in out, out
     assert "in train_on_node" in out and "UsageError: run spec 'broken' is neither" in out, out
